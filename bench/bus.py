@@ -3,11 +3,14 @@
 The live loop itself (host.live.loop.run_live: sync write of the goals, sync read of present
 current, velocity and position, a log line per cycle) runs against the emulator in a child
 process, Return Delay 0 on both servos:
-- at 1 and 4 Mbps, asked for 0.8 of the wire-time limit of its own cycle (the target), reporting
-  the achieved rate as a ratio of that limit and the period jitter |period − 1/rate| (p50,
-  p99); where the loop cannot keep up, the overruns say so and the achieved rate is what it
-  managed;
-- at the default 200 Hz, where every cycle must meet its deadline (overruns 0).
+- at 1 and 4 Mbps flat out (asked for the wire-time limit of its own cycle): the achieved rate
+  (1 / median period) as a ratio of that limit is the loop's capacity;
+- at 1 Mbps asked for 0.8 of the limit (the target rate): the period jitter |period − 1/rate|
+  (p50, p99) at that rate;
+- at the default 200 Hz, where every cycle must meet its deadline (overruns 0), with the
+  overruns by cause (stall: the machine took the CPU away; bus; work).
+The anchor for jitter and overruns, in the same run: a bare spin loop's gaps > 1 ms on this
+machine (a loop cannot be steadier than the CPU it is given).
 Targets: ≥ 0.8 of the limit at 1 Mbps with p99 jitter ≤ 0.5 ms; 200 Hz with zero overruns.
 """
 
@@ -26,9 +29,10 @@ DESCRIPTION = ("live loop rate and period jitter against the emulator at 1 and 4
 EPILOG = """\
 loop_hz_* is 1 / the median period (as in `bench sim`); loop_mean_hz_* counts every period,
 the machine's stalls included.
-JSON keys (last line of stdout): loop_hz_1M, wire_limit_hz_1M, loop_ratio_1M, jitter_p50_ms_1M,
-jitter_p99_ms_1M, overruns_1M, the same for 4M, loop_hz_200, jitter_p99_ms_200, overruns_200,
-missing_*, targets, pass, all_pass."""
+JSON keys (last line of stdout): loop_hz_1M, wire_limit_hz_1M, loop_ratio_1M (flat out),
+jitter_p50_ms_1M, jitter_p99_ms_1M, overruns_1M (at 0.8 of the limit), the same for 4M (flat
+out), loop_hz_200, jitter_p99_ms_200, overruns_200, overrun_causes_200, missing_*,
+spin_gaps_per_s, spin_gap_p99_ms (the machine anchor), targets, pass, all_pass."""
 
 TARGETS = {"loop_ratio_1M": 0.8, "jitter_p99_ms_1M": 0.5, "overruns_200": 0}
 
@@ -44,8 +48,9 @@ def wire_limit_hz(dof: int, baud: int) -> float:
     return baud / (10 * cycle_bytes(dof))
 
 
-def measure(baud: int, rate_hz: float | None, seconds: float) -> dict[str, Any]:
-    """One live run against the emulator; rate None = 0.8 of the wire-time limit."""
+def measure(baud: int, rate_hz: float | None, seconds: float,
+            wire_fraction: float = 1.0) -> dict[str, Any]:
+    """One live run against the emulator; rate None = wire_fraction of the wire-time limit."""
     from host.bus.bus import open_bus
     from host.bus.hardware import sim_hardware
     from host.bus.servos import ArmServos
@@ -60,7 +65,7 @@ def measure(baud: int, rate_hz: float | None, seconds: float) -> dict[str, Any]:
     # the demo motion played over `seconds` (slower than its own T: still feasible)
     motion = dataclasses.replace(load_motion(DEFAULT_LIVE_MOTION, arm), duration=seconds)
     limit = wire_limit_hz(arm.dof, baud)
-    rate = TARGETS["loop_ratio_1M"] * limit if rate_hz is None else rate_hz
+    rate = wire_fraction * limit if rate_hz is None else rate_hz
     with tempfile.TemporaryDirectory() as tmp, \
             open_bus("sim", baud, sim_args=["--baud", str(baud), "--seed", "1"]) as bus:
         servos = ArmServos(bus, hardware)
@@ -74,26 +79,63 @@ def measure(baud: int, rate_hz: float | None, seconds: float) -> dict[str, Any]:
     return {"rate_hz": rate, "wire_limit_hz": limit, "loop_hz": 1.0 / median_period,
             "loop_mean_hz": s["loop_hz"],
             "jitter_p50_ms": s["jitter_p50_ms"], "jitter_p99_ms": s["jitter_p99_ms"],
-            "overruns": s["overruns"], "missing": s["missing_samples"],
+            "overruns": s["overruns"], "overrun_causes": s["overrun_causes"],
+            "missing": s["missing_samples"],
             "cycles": s["cycles"], "stopped_by": s["stopped_by"]}
 
 
+def spin_gaps(seconds: float, threshold_s: float = 1e-3) -> dict[str, float]:
+    """Gaps longer than threshold_s seen by a bare spin loop: the CPU the machine gives."""
+    import time
+
+    gaps = []
+    start = last = time.perf_counter()
+    while last - start < seconds:
+        now = time.perf_counter()
+        if now - last > threshold_s:
+            gaps.append(now - last)
+        last = now
+    return {"spin_gaps_per_s": len(gaps) / seconds,
+            "spin_gap_p99_ms": float(np.percentile(gaps, 99) * 1e3) if gaps else 0.0,
+            "spin_gap_max_ms": max(gaps, default=0.0) * 1e3}
+
+
+RUNS = {  # tag: (baud, asked rate or None, fraction of the wire limit when None)
+    "1M": (1_000_000, None, 1.0), "1M@0.8": (1_000_000, None, TARGETS["loop_ratio_1M"]),
+    "4M": (4_000_000, None, 1.0), "200": (1_000_000, 200.0, 1.0)}
+LABELS = {"1M": "1 Mbps, flat out", "1M@0.8": "1 Mbps, 0.8 × wire", "4M": "4 Mbps, flat out",
+          "200": "200 Hz, 1 Mbps"}
+
+
 def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
+    from rich.progress import Progress
     from rich.table import Table
 
-    console.print(f"[dim]three live runs of {args.seconds:g} s against the emulator…[/dim]")
-    runs = {"1M": measure(1_000_000, None, args.seconds),
-            "4M": measure(4_000_000, None, args.seconds),
-            "200": measure(1_000_000, 200.0, args.seconds)}
+    runs = {}
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task("live runs against the emulator", total=len(RUNS) + 1)
+        for tag, (baud, rate, fraction) in RUNS.items():
+            runs[tag] = measure(baud, rate, args.seconds, fraction)
+            progress.advance(task)
+        machine = spin_gaps(min(args.seconds, 3.0))
+        progress.advance(task)
     result: dict[str, Any] = {"bench": "bus"}
     for tag, r in runs.items():
+        if tag == "1M@0.8":
+            continue
         result |= {f"loop_hz_{tag}": r["loop_hz"], f"loop_mean_hz_{tag}": r["loop_mean_hz"],
-                   f"jitter_p50_ms_{tag}": r["jitter_p50_ms"],
-                   f"jitter_p99_ms_{tag}": r["jitter_p99_ms"], f"overruns_{tag}": r["overruns"],
                    f"missing_{tag}": r["missing"], f"stopped_by_{tag}": r["stopped_by"]}
         if tag != "200":
             result[f"wire_limit_hz_{tag}"] = r["wire_limit_hz"]
             result[f"loop_ratio_{tag}"] = r["loop_hz"] / r["wire_limit_hz"]
+    at = runs["1M@0.8"]
+    result |= {"rate_hz_1M": at["rate_hz"], "jitter_p50_ms_1M": at["jitter_p50_ms"],
+               "jitter_p99_ms_1M": at["jitter_p99_ms"], "overruns_1M": at["overruns"]}
+    r200 = runs["200"]
+    result |= {"jitter_p50_ms_200": r200["jitter_p50_ms"],
+               "jitter_p99_ms_200": r200["jitter_p99_ms"], "overruns_200": r200["overruns"],
+               "overrun_causes_200": r200["overrun_causes"]}
+    result |= machine
     result["targets"] = TARGETS
     result["pass"] = {
         "loop_ratio_1M": result["loop_ratio_1M"] >= TARGETS["loop_ratio_1M"],
@@ -105,13 +147,19 @@ def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
     for col in ("run", "asked", "achieved", "jitter p50 / p99", "overruns", "missing"):
         table.add_column(col)
     for tag, r in runs.items():
-        asked = f"{r['rate_hz']:,.0f} Hz" + (" (0.8 × wire)" if tag != "200" else "")
+        asked = f"{r['rate_hz']:,.0f} Hz"
         achieved = f"{r['loop_hz']:,.0f} Hz (mean {r['loop_mean_hz']:,.0f})" + (
             f" = {r['loop_hz'] / r['wire_limit_hz']:.2f} of wire" if tag != "200" else "")
-        table.add_row({"1M": "1 Mbps", "4M": "4 Mbps", "200": "200 Hz, 1 Mbps"}[tag], asked,
-                      achieved, f"{r['jitter_p50_ms']:.3f} / {r['jitter_p99_ms']:.3f} ms",
-                      str(r["overruns"]), str(r["missing"]))
+        jitter = ("—" if RUNS[tag][2] == 1.0 and tag != "200"
+                  else f"{r['jitter_p50_ms']:.3f} / {r['jitter_p99_ms']:.3f} ms")
+        overruns = "—" if jitter == "—" else str(r["overruns"])
+        table.add_row(LABELS[tag], asked, achieved, jitter, overruns, str(r["missing"]))
     console.print(table)
+    causes = ", ".join(f"{n} {c}" for c, n in r200["overrun_causes"].items() if n) or "none"
+    console.print(f"200 Hz overruns by cause: {causes}. This machine: a bare spin loop loses the "
+                  f"CPU for > 1 ms {machine['spin_gaps_per_s']:.1f} times a second (p99 gap "
+                  f"{machine['spin_gap_p99_ms']:.1f} ms, longest {machine['spin_gap_max_ms']:.0f}"
+                  " ms).")
     console.print("targets: ≥ 0.8 of the wire limit at 1 Mbps with p99 jitter ≤ 0.5 ms; 200 Hz "
                   "with zero overruns — " + ("all met" if result["all_pass"] else "NOT all met"))
     return result

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from host.cli.main import main
 from host.recording.export import csv_header, write_csv
@@ -106,6 +108,35 @@ def test_writer_accepts_nan_and_numpy_and_rejects_bad_records(tmp_path):
     with pytest.raises(ValueError, match="joints"):
         LogWriter(tmp_path / "b.jsonl", {"rate_hz": 200})
     assert not (tmp_path / "b.jsonl").exists()
+
+
+_reading = st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True))
+
+
+@given(t=st.floats(-1e9, 1e9), cmd=st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=2),
+       q=st.lists(_reading, min_size=2, max_size=2), cur=st.lists(_reading, min_size=2,
+                                                                   max_size=2),
+       missing=st.lists(st.booleans(), min_size=2, max_size=2), timeouts=st.integers(0, 10**6),
+       overrun=st.booleans())
+def test_cycle_lines_are_what_json_writes(tmp_path_factory, t, cmd, q, cur, missing, timeouts,
+                                          overrun):
+    """The hand-written cycle encoder gives exactly json.dumps's bytes (NaN/inf/None → null)."""
+    path = tmp_path_factory.mktemp("enc") / "a.jsonl"
+    rec = {"t": t, "cycle": 3, "phase": "hold", "cmd_q": cmd, "q": q, "qd": np.array(q[::-1],
+           dtype=float), "cur": cur, "missing": missing, "retries": 2,
+           "bus_errors": {"timeout": timeouts, "Weird kind": 1}, "overrun": overrun}
+    with LogWriter(path, metadata()) as log:
+        log.write_cycle(rec)
+    line = path.read_text(encoding="utf-8").splitlines()[1]
+
+    def clean(values):
+        return [v if v is not None and math.isfinite(v) else None for v in values]
+
+    want = {"t": t, "cycle": 3, "phase": "hold", "cmd_q": cmd, "q": clean(q),
+            "qd": clean(q[::-1]), "cur": clean(cur), "missing": missing, "retries": 2,
+            "bus_errors": {"timeout": timeouts, "corrupt": 0, "status": 0, "Weird kind": 1},
+            "overrun": overrun}
+    assert line == json.dumps(want, ensure_ascii=False, separators=(",", ":"), allow_nan=False)
 
 
 def test_cut_at_every_byte_still_loads(tmp_path):

@@ -170,6 +170,22 @@ def test_limits_are_refused_before_the_bus(bus):
                                                  2: b"\x00\x0c\x00\x00"})]
 
 
+def test_goal_payloads_check_every_row_before_the_bus(bus):
+    rec = Spy(bus)
+    s = ArmServos(rec, HW)
+    rows = np.array([[0.0, math.pi / 2], [0.1, 0.2], [math.radians(71), 0.2], [0.0, -1.0]])
+    with pytest.raises(LimitError) as info:
+        s.goal_payloads(rows)
+    assert info.value.joint == "J1" and info.value.angle_deg == pytest.approx(71)
+    payloads = s.goal_payloads(rows[:2])
+    assert payloads[0] == {1: b"\x00\x08\x00\x00", 2: b"\x00\x0c\x00\x00"}
+    assert [list(p.values()) for p in payloads[1:]] == [
+        [(int(t)).to_bytes(4, "little") for t in s.to_ticks(rows[1])]]
+    assert rec.calls == []
+    s.send_goals(payloads[0])
+    assert rec.calls == [("sync_write", 116, 4, payloads[0])]
+
+
 @given(st.floats(-70, 70), st.floats(0, 140), st.sampled_from([1, -1]))
 def test_ticks_round_trip(bus, a_deg, b_deg, direction):
     joints = tuple(dataclasses.replace(j, direction=direction) for j in HW.joints)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -142,6 +143,12 @@ class ArmServos:
                 raise ValueError(f"{p.model_name}: expected Present Current/Load, Velocity and "
                                  "Position at 126, 128, 132")
             self._state_items.append(items)
+        # one unpack of the 10 state bytes per servo: signedness per the profile's items
+        self._state_structs = [
+            struct.Struct("<" + "".join(({2: "h", 4: "i"} if it.signed else {2: "H", 4: "I"})
+                                        [it.size] for it in items))
+            for items in self._state_items]
+        self._goal_items = [p.item("Goal Position") for p in self.profiles]
         self._zero = np.array([j.zero_ticks for j in self.joints], dtype=float)
         self._dir = np.array([j.direction for j in self.joints], dtype=float)
         self._lower = np.array([j.lower for j in self.joints])
@@ -234,23 +241,43 @@ class ArmServos:
     # -- units -----------------------------------------------------------------------------
 
     def check_limits(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
-        """`q` as a float array; LimitError for the first joint outside its limits."""
+        """`q` (dof,) or rows of it (n, dof) as a float array; LimitError for the first angle
+        outside its joint's limits."""
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.dof,):
-            raise ValueError(f"expected {self.dof} joint angles ({', '.join(self.names)}), "
-                             f"got shape {q.shape}")
-        for k, js in enumerate(self.joints):
-            if not js.lower - _RANGE_TOL <= q[k] <= js.upper + _RANGE_TOL:  # NaN fails too
-                raise LimitError(js.joint, math.degrees(q[k]), math.degrees(js.lower),
-                                 math.degrees(js.upper))
+        if q.shape[-1:] != (self.dof,) or q.ndim > 2:
+            raise ValueError(f"expected {self.dof} joint angles ({', '.join(self.names)}) per "
+                             f"row, got shape {q.shape}")
+        rows = q.reshape(-1, self.dof)
+        inside = (rows >= self._lower - _RANGE_TOL) & (rows <= self._upper + _RANGE_TOL)
+        if not inside.all():  # NaN fails too
+            n, k = np.argwhere(~inside)[0]
+            js = self.joints[k]
+            raise LimitError(js.joint, math.degrees(rows[n, k]), math.degrees(js.lower),
+                             math.degrees(js.upper))
         return q
 
     def to_ticks(self, q: Sequence[float] | np.ndarray) -> list[int]:
         """Goal Position per joint: zero + direction · q / (2π/4096), rounded. Refuses (LimitError)
         any angle outside the joint's limits."""
         q = self.check_limits(q)
+        if q.ndim != 1:
+            raise ValueError(f"expected {self.dof} joint angles, got shape {q.shape}")
         ticks = np.rint(self._zero + self._dir * q / self._goal_factor)
         return [int(t) for t in ticks]
+
+    def goal_payloads(self, q_rows: np.ndarray) -> list[dict[int, bytes]]:
+        """The Goal Position sync-write payload of every row of `q_rows` (n, dof), all rows
+        checked against the limits first (LimitError before anything is sent): the live loop
+        converts its whole plan once, so a cycle only sends bytes."""
+        q_rows = self.check_limits(np.atleast_2d(q_rows))
+        ticks = np.rint(self._zero + self._dir * q_rows / self._goal_factor).astype(np.int64)
+        pairs = list(zip(self.ids, self._goal_items, strict=True))
+        return [{sid: encode(it, t) for (sid, it), t in zip(pairs, row, strict=True)}
+                for row in ticks.tolist()]
+
+    def send_goals(self, payload: dict[int, bytes]) -> None:
+        """One SYNC_WRITE of a `goal_payloads` entry."""
+        self.bus.sync_write(116, 4, payload)
 
     def from_ticks(self, ticks: Sequence[float] | np.ndarray) -> np.ndarray:
         """Joint angles, rad, of Present Position values (NaN stays NaN)."""
@@ -303,9 +330,8 @@ class ArmServos:
         """One SYNC_WRITE of Goal Position (after to_ticks: out-of-limit q never leaves);
         returns the ticks sent."""
         ticks = self.to_ticks(q)
-        values = {sid: encode(self._item(k, "Goal Position"), t)
-                  for k, (sid, t) in enumerate(zip(self.ids, ticks, strict=True))}
-        self.bus.sync_write(116, 4, values)
+        self.send_goals({sid: encode(it, t) for sid, it, t
+                         in zip(self.ids, self._goal_items, ticks, strict=True)})
         return ticks
 
     def read_state(self, deadline: float) -> ServoReading:
@@ -330,18 +356,18 @@ class ArmServos:
                 break
             retries += 1
         _, t, res = best
-        raw = np.full((3, self.dof), np.nan)
+        raw = np.full((self.dof, 3), np.nan)  # per joint: current/load, velocity, position
         for k, sid in enumerate(self.ids):
             data = res.data[sid]
             if data is not None:
-                cur_it, vel_it, pos_it = self._state_items[k]
-                raw[0, k] = decode(cur_it, data[0:2])
-                raw[1, k] = decode(vel_it, data[2:6])
-                raw[2, k] = decode(pos_it, data[6:10])
-        alerts = np.array([res.alerts.get(sid, False) for sid in self.ids])
-        return ServoReading(t=t, q=self.from_ticks(raw[2]), qd=self.velocity_si(raw[1]),
-                            cur=self.current_si(raw[0]), missing=np.isnan(raw[2]),
-                            retries=retries, alerts=alerts, errors=errors)
+                raw[k] = self._state_structs[k].unpack(data)
+        pos, vel, cur = raw[:, 2], raw[:, 1], raw[:, 0]
+        return ServoReading(t=t, q=self._dir * (pos - self._zero) * self._pos_factor,
+                            qd=self._dir * vel * self._vel_factor,
+                            cur=self._dir * cur * self._cur_factor, missing=np.isnan(pos),
+                            retries=retries, alerts=np.array([res.alerts.get(sid, False)
+                                                              for sid in self.ids]),
+                            errors=errors)
 
     def hardware_errors(self) -> dict[str, tuple[int, int, list[str]]]:
         """{joint: (ID, Hardware Error Status bits, bit names)} of servos with an error set."""

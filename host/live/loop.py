@@ -149,8 +149,9 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
              on_cycle=None) -> LiveResult:
     """Play `motion` on `servos` (connected), logging every cycle to `log` (a LogWriter).
 
-    on_cycle(record) is called after each cycle (the live view hooks in there); it must not
-    block. Returns the statistics; the torque is off on every way out.
+    on_cycle(record) is called after each cycle with the cycle's log record (per-joint lists,
+    NaN where a value did not arrive; t from the log's start_monotonic); the live view hooks in
+    there, so it must not block. Returns the statistics; the torque is off on every way out.
     """
     result = LiveResult()
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
@@ -162,11 +163,12 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
                      if m]
             raise BusError(f"could not read the start pose of {', '.join(names)}: no reply "
                            "within 0.2 s")
-        servos.set_watchdog(options.watchdog_ms)
-        servos.torque(True)
         plan = _Plan(motion, first.q, soft_start_duration(servos, first.q, motion.start),
                      motion.duration, options.hold_s, period)
-        _run_cycles(servos, plan, log, options, period, result, on_cycle)
+        payloads = servos.goal_payloads(plan.q)  # every pose checked and encoded before torque
+        servos.set_watchdog(options.watchdog_ms)
+        servos.torque(True)
+        _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle)
     except KeyboardInterrupt:
         result.stopped_by = "SIGINT (Ctrl-C)"
     except Terminated:
@@ -190,8 +192,10 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
     return result
 
 
-def _run_cycles(servos, plan, log, options, period, result, on_cycle) -> None:
+def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle) -> None:
     t0 = time.monotonic()
+    # records are stamped from the log's origin (its metadata.start_monotonic), the grid from t0
+    origin = float(getattr(log, "metadata", {}).get("start_monotonic", t0))
     k = 0
     last_start = None
     last_command = None
@@ -206,12 +210,11 @@ def _run_cycles(servos, plan, log, options, period, result, on_cycle) -> None:
         if last_start is not None:
             result.periods.append(start - last_start)
         last_start = start
-        t = start - t0
         if k >= plan.slots:
             return
         phase, cmd = plan.at(k)
         silent = start - last_command if last_command is not None else 0.0
-        servos.write_goals(cmd)
+        servos.send_goals(payloads[k])
         last_command = time.monotonic()
         if silent > watchdog_s > 0:  # the goals just sent may have been refused
             _check_watchdog(servos, silent, watchdog_s)
@@ -237,11 +240,14 @@ def _run_cycles(servos, plan, log, options, period, result, on_cycle) -> None:
             result.overrun_causes[cause] += 1
             result.overrun_detail.append((k, round((end - start) * 1e3, 3), round(lost * 1e3, 3),
                                           cause))
+        # NaN where a value did not arrive (the log writes null); t of a cycle that read
+        # nothing is its start
         record = {
-            "t": reading.t - t0 if not reading.missing.all() else t, "cycle": k, "phase": phase,
-            "cmd_q": cmd.tolist(), "q": _nan_to_none(reading.q), "qd": _nan_to_none(reading.qd),
-            "cur": _nan_to_none(reading.cur), "missing": reading.missing.tolist(),
-            "retries": reading.retries, "bus_errors": dict(result.errors), "overrun": overrun,
+            "t": (reading.t if not reading.missing.all() else start) - origin, "cycle": k,
+            "phase": phase, "cmd_q": cmd.tolist(), "q": reading.q.tolist(),
+            "qd": reading.qd.tolist(), "cur": reading.cur.tolist(),
+            "missing": reading.missing.tolist(), "retries": reading.retries,
+            "bus_errors": dict(result.errors), "overrun": overrun,
         }
         log.write_cycle(record)
         if on_cycle is not None:
@@ -272,7 +278,3 @@ def _wait_until(deadline: float) -> None:
             return
         if left > SPIN_S:
             time.sleep(left - SPIN_S)
-
-
-def _nan_to_none(values: np.ndarray) -> list:
-    return [None if math.isnan(v) else float(v) for v in values]

@@ -12,7 +12,8 @@ Format — UTF-8 text, one JSON object per line, each line ended by "\\n":
    ``joints`` (moving joint names, chain order; required), ``arm``, ``hardware``, ``motion``
    (each with the config's ``path`` and its full TOML text ``toml``), ``environment``,
    ``servos`` (IDs, models, firmware), ``baud``, ``rate_hz``, ``start_utc`` (ISO 8601) and
-   ``start_monotonic`` (the host monotonic clock at t = 0, s), ``software`` (filled in from
+   ``start_monotonic`` (the host monotonic clock at t = 0, s; the writer's creation time when
+   absent), ``software`` (filled in from
    `software_version` when absent), optionally ``cur_units`` (per joint "A" or "fraction of
    stall").
 2. One cycle record per line, e.g.::
@@ -44,6 +45,7 @@ import math
 import os
 import subprocess
 import threading
+import time
 from collections.abc import Mapping
 from functools import cache
 from pathlib import Path
@@ -102,6 +104,13 @@ def _dumps(obj: Any) -> bytes:
             + "\n").encode("utf-8")
 
 
+def _dumps_inline(obj: dict[str, int]) -> str:
+    """A compact JSON object of int counts (plain identifier keys formatted by hand)."""
+    if all(k.isidentifier() and k.isascii() for k in obj):
+        return "{" + ",".join(f'"{k}":{v}' for k, v in obj.items()) + "}"
+    return json.dumps(obj, ensure_ascii=False, separators=(",", ":"))
+
+
 def _json_safe(obj: Any) -> Any:
     """NaN/inf → null, numpy scalars and arrays → Python (summaries come from numpy code)."""
     if isinstance(obj, Mapping):
@@ -126,20 +135,22 @@ def _field(rec: Any, name: str) -> Any:
         raise ValueError(f"cycle record without {name!r}") from None
 
 
-def _values(rec: Any, name: str, dof: int, required: bool) -> list[float | None]:
-    values = list(_field(rec, name))
+def _numbers(rec: Any, name: str, dof: int, required: bool) -> str:
+    """The JSON list of a per-joint field: shortest round-trip floats (repr, as json does),
+    null for a value that did not arrive. Written by hand: this runs every cycle."""
+    values = _field(rec, name)
     if len(values) != dof:
         raise ValueError(f"cycle record {name!r}: {len(values)} values for {dof} joints")
-    out: list[float | None] = []
+    out = []
     for v in values:
         f = math.nan if v is None else float(v)
-        if not math.isfinite(f):
-            if required:
-                raise ValueError(f"cycle record {name!r}: {v!r} is not a finite number")
-            out.append(None)
+        if f - f == 0.0:  # finite (inf − inf and NaN − NaN are NaN)
+            out.append(repr(f))
+        elif required:
+            raise ValueError(f"cycle record {name!r}: {v!r} is not a finite number")
         else:
-            out.append(f)
-    return out
+            out.append("null")
+    return "[" + ",".join(out) + "]"
 
 
 class LogWriter:
@@ -161,8 +172,11 @@ class LogWriter:
         meta = dict(metadata)
         meta["joints"] = list(joints)
         meta.setdefault("software", software_version())
+        # t = 0 of the cycle records: the live loop stamps its readings relative to this
+        meta.setdefault("start_monotonic", time.monotonic())
         # serialise before creating the file: bad metadata leaves nothing behind
-        header = _dumps({"format": FORMAT, "columns": COLUMNS, "metadata": _json_safe(meta)})
+        self.metadata = _json_safe(meta)
+        header = _dumps({"format": FORMAT, "columns": COLUMNS, "metadata": self.metadata})
         self.path.parent.mkdir(parents=True, exist_ok=True)
         flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
         flags |= os.O_TRUNC if overwrite else os.O_EXCL
@@ -214,18 +228,19 @@ class LogWriter:
         missing = [bool(m) for m in _field(rec, "missing")]
         if len(missing) != dof:
             raise ValueError(f"cycle record 'missing': {len(missing)} values for {dof} joints")
-        errors = {k: 0 for k in BUS_ERROR_KINDS}
+        errors = dict.fromkeys(BUS_ERROR_KINDS, 0)
         errors.update({str(k): int(v) for k, v in dict(_field(rec, "bus_errors")).items()})
         t = float(_field(rec, "t"))
         if not math.isfinite(t):
             raise ValueError(f"cycle record 't': {t!r} is not a finite time")
-        line = _dumps({
-            "t": t, "cycle": int(_field(rec, "cycle")), "phase": phase,
-            "cmd_q": _values(rec, "cmd_q", dof, True), "q": _values(rec, "q", dof, False),
-            "qd": _values(rec, "qd", dof, False), "cur": _values(rec, "cur", dof, False),
-            "missing": missing, "retries": int(_field(rec, "retries")), "bus_errors": errors,
-            "overrun": bool(_field(rec, "overrun")),
-        })
+        # the same bytes json.dumps writes (tested), at a third of its cost
+        line = (
+            f'{{"t":{t!r},"cycle":{int(_field(rec, "cycle"))},"phase":"{phase}",'
+            f'"cmd_q":{_numbers(rec, "cmd_q", dof, True)},"q":{_numbers(rec, "q", dof, False)},'
+            f'"qd":{_numbers(rec, "qd", dof, False)},"cur":{_numbers(rec, "cur", dof, False)},'
+            f'"missing":[{",".join("true" if m else "false" for m in missing)}],'
+            f'"retries":{int(_field(rec, "retries"))},"bus_errors":{_dumps_inline(errors)},'
+            f'"overrun":{"true" if _field(rec, "overrun") else "false"}}}\n').encode()
         self._write(line)
         self.cycles += 1
         self._unsynced += 1
