@@ -13,11 +13,23 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from host.cli import bench, estimate, live, log, paper, render, scan, setup_servos, sim, view
+from host.cli import (
+    bench,
+    estimate,
+    live,
+    log,
+    paper,
+    render,
+    replay,
+    scan,
+    setup_servos,
+    sim,
+    view,
+)
 from host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
-SUBCOMMANDS = (estimate, paper, render, live, log, scan, setup_servos, sim, bench, view)
+SUBCOMMANDS = (estimate, paper, render, live, log, scan, setup_servos, sim, bench, view, replay)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,16 +4,16 @@ Two sources, one result (`Frames`):
 
 - `frames_from_motion`: the eq. 25 motion sampled at `rate` Hz (default 1 kHz) from 0 to T,
   run through the estimator; each frame takes the sample nearest its time.
-- `frames_from_log`: a recorded run (host.recording.log.read_log). The measured angles arrive
-  at uneven times with NaN where a servo did not answer. Until issue 6's filters exist, each
-  joint's measured angles are interpolated linearly onto a uniform 1 kHz grid over the logged
-  span (gaps are bridged by the straight line between the samples either side), and the rates
-  and accelerations are np.gradient of that, twice. The estimator runs on that grid.
-  A frame whose time lies in a gap of the log (no complete measurement within GAP_FACTOR
-  sampling intervals, or outside the logged span) does not show the bridged values: it shows
-  the last measured pose (the first one before the log starts), greyed as a whole (no muscle
-  state: bellies of rest shape), and `stale` marks it. The commanded pose (`cmd_q`, always
-  present in a log) is the ghost.
+- `frames_from_log`: a recorded run (host.recording.log.read_log), or any replay source
+  (host.replay.pipeline.Source: an angle CSV, a .mot), through the offline pipeline of
+  host.replay.pipeline: uniform resample at the source's median rate (≤ 1 kHz), gaps up to
+  50 ms bridged and longer ones left NaN, zero-phase Savitzky–Golay θ, θ̇, θ̈ (≈ 80 ms window),
+  the estimator on each stretch with every joint measured. Each frame's pose and states are
+  interpolated linearly between the two grid samples around its time. A frame whose time lies
+  in an unbridged gap (or outside the measured span by more than one grid step) does not show
+  invented values: it shows the last measured pose (the first one before the source starts),
+  greyed as a whole (no muscle state: bellies of rest shape), and `stale` marks it. A log's
+  commanded pose (`cmd_q`) is the ghost; other sources have none.
 """
 
 from __future__ import annotations
@@ -25,8 +25,6 @@ import numpy as np
 from host.errors import InputError
 from host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
 
-LOG_GRID_HZ = 1000.0  # the uniform grid the log's angles are interpolated onto
-GAP_FACTOR = 2.5  # a frame farther than this × the median log interval from a sample: a gap
 GHOST_OFFSET = -0.04  # m along x: the ghost stands behind the measured arm (seen from +x)
 GHOST_FADE = 0.7  # ghost colour = (1 − fade) · colour + fade · background
 STALE_GREY = 0.55  # a stale frame's colours are mixed with this grey …
@@ -95,68 +93,83 @@ def frames_from_motion(arm, env, motion, times, rate: float = 1000.0,
 
 
 def log_span(log) -> tuple[float, float]:
-    """(first, last) time at which every joint has been measured at least once, s."""
-    c = log.cycles
-    ok = np.isfinite(c.q)
-    if len(c) == 0 or not ok.any(axis=0).all():
-        raise InputError(f"{log.path}: the log has no measured angle of every joint")
-    first = max(float(c.t[np.argmax(ok[:, j])]) for j in range(ok.shape[1]))
-    last = min(float(c.t[len(c) - 1 - np.argmax(ok[::-1, j])]) for j in range(ok.shape[1]))
+    """(first, last) time at which every joint has been measured at least once, s (a Log or a
+    host.replay.pipeline.Source)."""
+    src = _source(log)
+    ok = np.isfinite(src.q)
+    first = max(float(src.t[np.argmax(ok[:, j])]) for j in range(ok.shape[1]))
+    last = min(float(src.t[len(src) - 1 - np.argmax(ok[::-1, j])]) for j in range(ok.shape[1]))
     if last <= first:
-        raise InputError(f"{log.path}: the measured angles span no time ({first:g} s)")
+        raise InputError(f"{src.path}: the measured angles span no time ({first:g} s)")
     return first, last
 
 
-def log_grid(log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, q, qd, qdd) on the uniform LOG_GRID_HZ grid over the logged span.
+def _source(log, arm=None):
+    """A host.replay.pipeline.Source of a Log or Source (joints checked when arm is given)."""
+    from host.replay.pipeline import as_source
 
-    Placeholder for issue 6's smoothing: plain linear interpolation of each joint's measured
-    angles (NaN samples skipped, gaps bridged), then np.gradient for qd and again for qdd.
-    """
-    c = log.cycles
-    first, last = log_span(log)
-    dt = 1.0 / LOG_GRID_HZ
-    n = int(np.floor((last - first) * LOG_GRID_HZ + 1e-9)) + 1
-    t = first + dt * np.arange(n)
-    q = np.empty((n, c.q.shape[1]))
-    for j in range(c.q.shape[1]):
-        ok = np.isfinite(c.q[:, j])
-        q[:, j] = np.interp(t, c.t[ok], c.q[ok, j])
-    if n < 3:
-        raise InputError(f"{log.path}: the log spans {last - first:g} s, too short to "
-                         "differentiate (at least 2 ms)")
-    qd = np.gradient(q, dt, axis=0)
-    qdd = np.gradient(qd, dt, axis=0)
-    return t, q, qd, qdd
+    return as_source(log, arm)
+
+
+def log_grid(log, arm=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, q, qd, qdd) of a log (or replay source) on the offline pipeline's uniform grid
+    (host.replay.pipeline.offline_motion); NaN in gaps that are not bridged."""
+    from host.replay.pipeline import offline_motion
+
+    src = _source(log, arm)
+    try:
+        return offline_motion(src.t, src.q)
+    except InputError as err:
+        raise InputError(f"{src.path}: {err}") from None
+
+
+def _at(grid_t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """values (M, k) interpolated linearly at times (NaN where a neighbour is NaN)."""
+    i = np.clip(np.searchsorted(grid_t, times, side="right"), 1, max(grid_t.size - 1, 1))
+    if grid_t.size == 1:
+        return np.repeat(values[:1], times.size, axis=0)
+    w = np.clip((times - grid_t[i - 1]) / (grid_t[i] - grid_t[i - 1]), 0.0, 1.0)[:, None]
+    lo, hi = values[i - 1], values[i]
+    return np.where(w == 0.0, lo, np.where(w == 1.0, hi, (1.0 - w) * lo + w * hi))
+
+
+def frames_from_replay(states: MuscleStates, extras, times) -> Frames:
+    """Frames at `times` (s) from `host.replay.pipeline.replay`'s output (module docstring)."""
+    times = np.asarray(times, dtype=float)
+    src = extras.source
+    tg = np.asarray(states.t, dtype=float)
+    q = _at(tg, states.q, times)
+    lm = _at(tg, states.fiber_length, times)
+    act = _at(tg, states.activation, times)
+    tau = _at(tg, states.tau, times)
+    step = 1.0 / extras.rate_hz
+    outside = (times < tg[0] - step) | (times > tg[-1] + step)
+    stale = outside | ~np.isfinite(q).all(axis=1) | ~np.isfinite(tau).all(axis=1)
+    complete = np.isfinite(src.q).all(axis=1)
+    ct, cq = src.t[complete], src.q[complete]
+    if ct.size == 0:
+        raise InputError(f"{src.path}: no sample has a measured angle of every joint")
+    last = np.clip(np.searchsorted(ct, times, side="right") - 1, 0, ct.size - 1)
+    q_out = np.where(stale[:, None], cq[last], q)
+    lm = np.where(stale[:, None], np.nan, lm)
+    act = np.where(stale[:, None], np.nan, act)
+    tau = np.where(stale[:, None], np.nan, tau)
+    ghost = None
+    if src.cmd_q is not None:
+        ghost = np.stack([np.interp(times, src.t, src.cmd_q[:, j])
+                          for j in range(src.cmd_q.shape[1])], axis=-1)
+    return Frames(t=times, q=q_out, fiber_length=lm, activation=act, ghost_q=ghost,
+                  stale=stale, source="replay", torque=tau)
 
 
 def frames_from_log(arm, env, log, times,
                     options: EstimatorOptions = DEFAULT_OPTIONS) -> Frames:
-    """Frames of a recorded run at `times` (s); see the module docstring for gaps."""
-    if tuple(log.joints) != tuple(arm.joint_names):
-        raise InputError(f"{log.path}: the log's joints {list(log.joints)} are not the arm's "
-                         f"moving joints {list(arm.joint_names)}")
-    times = np.asarray(times, dtype=float)
-    t, q, qd, qdd = log_grid(log)
-    frames = frames_from_states(estimate(arm, env, t, q, qd, qdd, options=options), times,
-                                source="replay")
-    c = log.cycles
-    complete = np.isfinite(c.q).all(axis=1)
-    ct, cq = c.t[complete], c.q[complete]
-    if ct.size == 0:
-        raise InputError(f"{log.path}: no cycle has a measured angle of every joint")
-    interval = float(np.median(np.diff(c.t))) if len(c) > 1 else 1.0 / LOG_GRID_HZ
-    k = nearest(ct, times)
-    stale = np.abs(ct[k] - times) > GAP_FACTOR * interval
-    last = np.clip(np.searchsorted(ct, times, side="right") - 1, 0, ct.size - 1)
-    q_out = np.where(stale[:, None], cq[last], frames.q)
-    lm = np.where(stale[:, None], np.nan, frames.fiber_length)
-    act = np.where(stale[:, None], np.nan, frames.activation)
-    tau = np.where(stale[:, None], np.nan, frames.torque)
-    ghost = np.stack([np.interp(times, c.t, c.cmd_q[:, j]) for j in range(c.cmd_q.shape[1])],
-                     axis=-1)
-    return Frames(t=times, q=q_out, fiber_length=lm, activation=act, ghost_q=ghost,
-                  stale=stale, source="replay", torque=tau)
+    """Frames of a recorded run (a Log) or another replay source (a host.replay.pipeline
+    Source) at `times` (s), through the offline pipeline; see the module docstring."""
+    from host.replay.pipeline import replay
+
+    states, extras = replay(arm, env, _source(log, arm), options=options)
+    return frames_from_replay(states, extras, times)
 
 
 def frame_instances(arm, frames: Frames):

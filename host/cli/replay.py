@@ -1,0 +1,283 @@
+"""`myoarm replay`: the offline estimator on a log, an angle CSV or an OpenSim .mot (issue 6 §3)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from host.cli.common import (
+    PROG,
+    HelpFormatter,
+    check_output_dir,
+    check_output_file,
+    parse_size,
+)
+from host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
+
+BUILTIN_ENVS = ("A", "B", "C")
+FALLBACK_ENV = "B"
+DEFAULT_SIZE = (1280, 720)
+DEFAULT_STEP = 0.1
+
+EPILOG = """\
+Inputs (LOG), recognised by content, then by extension:
+  myoarm log     the JSON lines written by 'myoarm live' (first bytes {"format":"myoarm-log/1"),
+                 any extension; measured angles (rad) with missing samples, and the
+                 commanded angles, drawn as a faint ghost
+  FILE.csv       header t,q_J1,q_J2 (joint names from the arm file, in its order): time in s,
+                 angles in rad, any rate, possibly uneven; an empty field or nan = missing
+  FILE.mot       OpenSim motion: time (s) and one column per joint named like it
+                 (case-insensitive), degrees unless the header says inDegrees=no
+Offline pipeline (host/replay/pipeline.py):
+  1. uniform resample at the input's median rate 1/median(dt), at most 1000 Hz
+  2. missing samples are never zero-filled: gaps up to max(50 ms, 2.5 median intervals) are
+     bridged linearly, longer ones stay missing (nan)
+  3. zero-phase Savitzky-Golay smoothing (cubic) for angle, velocity and acceleration,
+     window round(0.080 s x rate) samples made odd, at least 5 (17 at 200 Hz, 81 at 1 kHz)
+  4. the estimator on every stretch where all joints are measured; elsewhere the muscle
+     and torque columns are nan and flags 0; smoothed angles up to 0.5 deg outside a
+     joint's range are clipped onto it
+Outputs (one of --view, --out, --csv; --sto may be added to any, or given alone):
+  --csv FILE     the columns of 'myoarm estimate' (see 'myoarm estimate --help'), one row
+                 per grid sample, SI units (s, rad, rad/s, rad/s^2, N.m, m, N)
+  --sto FILE     OpenSim storage: time, then per muscle <M>/activation, <M>/fiber_length
+                 (m), <M>/tendon_force (N); inDegrees=no
+  --out DIR      PNG frames DIR/frame_<ms>.png (time in whole ms, zero-padded to 4 digits,
+                 as 'myoarm render'); a frame in an unbridged gap shows the last measured
+                 pose greyed; --video also writes an MP4
+  --view         a live window looping the replay in A, B, C (and --env); keys as in
+                 'myoarm view' (space, arrows, 1/2/3, 0, G ghost, R, Esc)
+Everything is checked before the first file is written; all files are written atomically."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "replay",
+        help="run the offline estimator on a log, angle CSV or .mot; view, render or export it",
+        description=(
+            "Replay recorded or imported joint angles through the offline pipeline (uniform "
+            "resample, gap handling, zero-phase Savitzky-Golay derivatives) and the muscle "
+            "estimator, then show the result in a window (--view), render frames into a folder "
+            "(--out), or write the 'myoarm estimate' CSV (--csv); --sto also writes the muscle "
+            "states as an OpenSim storage file."
+        ),
+        epilog=EPILOG,
+        formatter_class=HelpFormatter,
+    )
+    parser.add_argument("source", metavar="LOG", type=Path,
+                        help="a myoarm log (JSONL), a t,q_<J>... CSV or an OpenSim .mot")
+    parser.add_argument("--arm", metavar="FILE", default=None,
+                        help="arm description (TOML); default: the thesis arm "
+                        "configs/arm/miyabe1997.toml")
+    parser.add_argument("--env", metavar="A|B|C|FILE", default=None,
+                        help="environment: A no gravity/no load, B gravity (-z, 9.8 m/s^2), C "
+                        "gravity and a 1 kg load at the tip, or an environment TOML file "
+                        "(default: the log's own environment when its metadata names A, B or C, "
+                        f"else {FALLBACK_ENV})")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--view", action="store_true",
+                      help="show the replay in a live window (needs a display)")
+    mode.add_argument("--out", metavar="DIR", type=Path, default=None,
+                      help="render PNG frames into DIR (created if missing), offscreen (EGL)")
+    mode.add_argument("--csv", metavar="FILE", type=Path, default=None,
+                      help="write the estimate CSV (the 'myoarm estimate' columns)")
+    parser.add_argument("--sto", metavar="FILE", type=Path, default=None,
+                        help="also write the estimated muscle states as an OpenSim .sto")
+    parser.add_argument("--times", metavar="START:STOP:STEP", type=parse_times, default=None,
+                        help="with --out: frame times in s, STOP inclusive; START/STOP may be "
+                        f"empty (default: 0:T:{DEFAULT_STEP:g}, T the input's last time)")
+    parser.add_argument("--size", metavar="WxH", type=parse_size, default=None,
+                        help="with --out the image size, with --view the window size, in "
+                        "pixels (default: 1280x720)")
+    parser.add_argument("--video", metavar="FILE.mp4", type=Path, default=None,
+                        help="with --out: also write the frames as an H.264 MP4 (needs even "
+                        "WxH; 1/STEP frames per second, at least 1, at most "
+                        f"{MAX_FPS:g})")
+    parser.set_defaults(func=run)
+
+
+def default_env(source) -> str:
+    """The log's own environment when its metadata names A, B or C, else FALLBACK_ENV."""
+    name = getattr(source, "environment", None)
+    return name if name in BUILTIN_ENVS else FALLBACK_ENV
+
+
+def env_label(spec: str) -> str:
+    return spec if spec in BUILTIN_ENVS else Path(spec).name
+
+
+def _check_arguments(args: argparse.Namespace) -> None:
+    from host.errors import InputError
+
+    if not (args.view or args.out or args.csv or args.sto):
+        raise InputError("nothing to do: give one of --view, --out DIR or --csv FILE "
+                         "(--sto FILE may be added to any of them, or given alone)")
+    if args.out is None:
+        for flag, value in (("--times", args.times), ("--video", args.video)):
+            if value is not None:
+                raise InputError(f"{flag} only applies with --out DIR")
+        if args.size is not None and not args.view:
+            raise InputError("--size only applies with --out DIR or --view")
+    for path in (args.csv, args.sto, args.video):
+        if path is not None:
+            check_output_file(path)
+    if args.out is not None:
+        check_output_dir(args.out)
+    if args.video is not None:
+        width, height = args.size or DEFAULT_SIZE
+        if args.video.suffix.lower() != ".mp4":
+            raise InputError(f"--video: expected a .mp4 file name, got {str(args.video)!r}")
+        if width % 2 or height % 2:
+            raise InputError(f"--video needs an even width and height, got {width}x{height}")
+    if not args.source.is_file():
+        if args.source.is_dir():
+            raise InputError(f"{args.source}: is a directory, expected a log, .csv or .mot")
+        raise FileNotFoundError(2, "No such file or directory", str(args.source))
+
+
+def run(args: argparse.Namespace) -> int:
+    from host.model import DEFAULT_ARM, load_arm, load_environment
+    from host.replay.pipeline import load_source, replay
+
+    _check_arguments(args)
+    arm = load_arm(args.arm if args.arm is not None else DEFAULT_ARM)
+    source = load_source(args.source, arm)
+    spec = args.env if args.env is not None else default_env(source)
+    env = load_environment(spec)
+    states, extras = replay(arm, env, source)
+    written = []
+    if source.log is not None:
+        # torque cross-check: wired in by host/crosscheck — on the replay of a log, the call
+        # that writes its cross-check file (measured current vs. estimated torque, from
+        # `states`, `extras` and `source.log`) goes here. Nothing is written yet.
+        pass
+    if args.out is not None:
+        written += render_replay(arm, states, extras, args.out, args.times, args.size,
+                                 args.video, env_label(spec))
+    if args.csv is not None:
+        from host.io.estimate_csv import write_estimate_csv
+
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        written.append(write_estimate_csv(args.csv, arm, states))
+    if args.view:
+        return view_replay(arm, source, spec, args.size or DEFAULT_SIZE, states, args.sto)
+    if args.sto is not None:
+        written.append(_write_sto(args.sto, arm, states))
+    for path in written:
+        print(path)
+    return 0
+
+
+def _write_sto(path: Path, arm, states) -> Path:
+    from host.recording.exchange import write_sto
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_sto(path, arm, states)
+
+
+def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
+                  env_name: str) -> list[Path]:
+    """Render the replay's frames at --times into out/frame_<ms>.png (and the MP4)."""
+    from host.errors import InputError
+    from host.render.frames import frames_from_replay, log_span
+
+    start, stop, step = times_arg if times_arg is not None else (None, None, DEFAULT_STEP)
+    times = frame_times(start, stop, step, log_span(extras.source)[1])
+    names = [frame_name(t) for t in times]
+    if len(set(names)) != len(names):
+        raise InputError("--times: two frames fall on the same millisecond")
+    frames = frames_from_replay(states, extras, times)
+    fps = min(MAX_FPS, max(1.0, 1.0 / step))
+    return render_frames(arm, frames, names, out, size or DEFAULT_SIZE, video_path, fps,
+                         env_name)
+
+
+def render_frames(arm, frames, names: list[str], out: Path, size: tuple[int, int],
+                  video_path: Path | None, fps: float, env_name: str, msaa: int = 4,
+                  hud: bool = True) -> list[Path]:
+    """Frames (host.render.frames.Frames) rendered offscreen into out/<names[n]>, atomically,
+    with a rich progress bar on stderr; also an MP4 at video_path. Returns the written paths.
+
+    The same loop as `myoarm render` (host.cli.render.run), taking any Frames.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from host.cli.common import stderr_console
+    from host.cli.render import _VideoSink
+    from host.errors import InputError
+    from host.io.atomic import atomic_path
+    from host.render.frames import frame_instances
+    from host.render.offscreen import OffscreenRenderer, RenderError
+
+    width, height = size
+    inst = frame_instances(arm, frames)
+    try:
+        renderer = OffscreenRenderer(width, height, samples=msaa)
+    except RenderError as exc:
+        raise InputError(str(exc)) from None
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    with renderer, Progress(TextColumn("frames"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("{task.fields[item]}"), console=stderr_console()) as bar:
+        task = bar.add_task("frames", total=len(names), item="")
+        camera = renderer.camera(inst)
+        video = _VideoSink(video_path, (width, height), fps) if video_path else None
+        try:
+            for n, name in enumerate(names):
+                state = frames.hud(arm, n, env_name) if hud else None
+                image = renderer.frame(inst.frame(n), camera, state)
+                path = out / name
+                with atomic_path(path) as tmp:
+                    renderer.save_png(tmp, image)
+                written.append(path)
+                if video is not None:
+                    video.send(image)
+                bar.update(task, advance=1, item=name)
+            if video is not None:
+                written.append(video.close())
+                video = None
+        finally:
+            if video is not None:
+                video.abort()
+    return written
+
+
+def replay_animation(arm, source, spec: str):
+    """The window's Animation: the source replayed in A, B, C (and the --env file), 200 frames/s
+    (host.render.window.build_log_animation); no ghost unless the source is a log."""
+    import dataclasses
+
+    from host.model import load_environment
+    from host.render.window import build_log_animation
+
+    envs = {}
+    if spec not in BUILTIN_ENVS:
+        envs[env_label(spec)] = load_environment(spec)
+    for name in BUILTIN_ENVS:
+        envs[name] = load_environment(name)
+    animation = build_log_animation(arm, source, envs)
+    if source.cmd_q is None:
+        animation = dataclasses.replace(animation, ghosted=None)
+    return animation
+
+
+def view_replay(arm, source, spec: str, size: tuple[int, int], states, sto: Path | None) -> int:
+    """--view: build the animation, open the window (exit 2 when impossible), write --sto,
+    loop until the window closes."""
+    import sys
+
+    from host.render.window import Viewer, WindowError, open_window
+
+    animation = replay_animation(arm, source, spec)
+    try:
+        window = open_window(size, title="myoarm replay", vsync=True)
+    except WindowError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    try:
+        if sto is not None:
+            print(_write_sto(sto, arm, states))
+        Viewer(window, animation, env_label(spec), 0.0).run()
+    finally:
+        window.destroy()
+    return 0
