@@ -20,10 +20,11 @@ MAX_FPS = 60.0
 
 EPILOG = """\
 Frames are named frame_<ms>.png, the time in whole milliseconds zero-padded to 4 digits
-(frame_0000.png, frame_0900.png, frame_12500.png). With --log the measured angles are
-interpolated linearly onto a 1 kHz grid (gaps bridged) and differentiated numerically for the
-estimator; a frame inside a gap of the log (no measurement near its time) shows the last
-measured pose greyed (no muscle state), and the commanded pose is drawn as a faint ghost.
+(frame_0000.png, frame_0900.png, frame_12500.png). With --log the measured angles go through
+the offline pipeline of `myoarm replay` (uniform resample at the log's rate, gaps up to 50 ms
+bridged, zero-phase Savitzky-Golay over ~80 ms for angle, rate and acceleration); a frame
+inside a longer gap shows the last measured pose greyed (no muscle state), and the commanded
+pose is drawn as a faint ghost.
 Everything is checked before the first frame is drawn; PNGs and the MP4 are written
 atomically."""
 
@@ -119,15 +120,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    from host.cli.common import load_inputs, stderr_console
+    from host.cli.common import load_inputs
     from host.errors import InputError
-    from host.io.atomic import atomic_path
     from host.model import load_environment
     from host.muscles.estimator import EstimatorOptions
-    from host.render.frames import frame_instances, frames_from_log, frames_from_motion, log_span
-    from host.render.offscreen import OffscreenRenderer, RenderError
+    from host.render.frames import frames_from_log, frames_from_motion, log_span
+    from host.render.output import render_frames
 
     check_output_dir(args.out)
     width, height = args.size
@@ -161,71 +159,10 @@ def run(args: argparse.Namespace) -> int:
     names = [frame_name(t) for t in times]
     if len(set(names)) != len(names):
         raise InputError("--times: two frames fall on the same millisecond")
-    inst = frame_instances(inputs.arm, frames)
     env_name = args.env if args.env in ("A", "B", "C") else Path(args.env).name
     fps = args.fps or min(MAX_FPS, max(1.0, 1.0 / step))
-    try:
-        renderer = OffscreenRenderer(width, height, samples=args.msaa)
-    except RenderError as exc:
-        raise InputError(str(exc)) from None
-    args.out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    with renderer, Progress(TextColumn("frames"), BarColumn(), MofNCompleteColumn(),
-                            TextColumn("{task.fields[item]}"), console=stderr_console()) as bar:
-        task = bar.add_task("frames", total=len(names), item="")
-        camera = renderer.camera(inst)
-        video = _VideoSink(args.video, (width, height), fps) if args.video else None
-        try:
-            for n, name in enumerate(names):
-                hud = frames.hud(inputs.arm, n, env_name) if args.hud else None
-                image = renderer.frame(inst.frame(n), camera, hud)
-                path = args.out / name
-                with atomic_path(path) as tmp:
-                    renderer.save_png(tmp, image)
-                written.append(path)
-                if video is not None:
-                    video.send(image)
-                bar.update(task, advance=1, item=name)
-            if video is not None:
-                written.append(video.close())
-                video = None
-        finally:
-            if video is not None:
-                video.abort()
+    written = render_frames(inputs.arm, frames, names, args.out, (width, height), args.video,
+                            fps, env_name, msaa=args.msaa, hud=args.hud)
     for path in written:
         print(path)
     return 0
-
-
-class _VideoSink:
-    """An MP4 written through imageio-ffmpeg into a temporary file, renamed at close."""
-
-    def __init__(self, path: Path, size: tuple[int, int], fps: float):
-        import imageio_ffmpeg
-
-        from host.io.atomic import atomic_path
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
-        self._ctx = atomic_path(path)
-        tmp = self._ctx.__enter__()
-        self._writer = imageio_ffmpeg.write_frames(str(tmp), size, fps=fps, macro_block_size=2,
-                                                   quality=7, ffmpeg_log_level="error")
-        self._writer.send(None)  # start ffmpeg
-
-    def send(self, image) -> None:
-        self._writer.send(image.tobytes())
-
-    def close(self) -> Path:
-        self._writer.close()
-        self._ctx.__exit__(None, None, None)
-        return self.path
-
-    def abort(self) -> None:
-        import contextlib
-
-        with contextlib.suppress(Exception):
-            self._writer.close()
-        err = RuntimeError("aborted")
-        with contextlib.suppress(RuntimeError):
-            self._ctx.__exit__(RuntimeError, err, None)

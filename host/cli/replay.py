@@ -188,58 +188,10 @@ def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
         raise InputError("--times: two frames fall on the same millisecond")
     frames = frames_from_replay(states, extras, times)
     fps = min(MAX_FPS, max(1.0, 1.0 / step))
+    from host.render.output import render_frames
+
     return render_frames(arm, frames, names, out, size or DEFAULT_SIZE, video_path, fps,
                          env_name)
-
-
-def render_frames(arm, frames, names: list[str], out: Path, size: tuple[int, int],
-                  video_path: Path | None, fps: float, env_name: str, msaa: int = 4,
-                  hud: bool = True) -> list[Path]:
-    """Frames (host.render.frames.Frames) rendered offscreen into out/<names[n]>, atomically,
-    with a rich progress bar on stderr; also an MP4 at video_path. Returns the written paths.
-
-    The same loop as `myoarm render` (host.cli.render.run), taking any Frames.
-    """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    from host.cli.common import stderr_console
-    from host.cli.render import _VideoSink
-    from host.errors import InputError
-    from host.io.atomic import atomic_path
-    from host.render.frames import frame_instances
-    from host.render.offscreen import OffscreenRenderer, RenderError
-
-    width, height = size
-    inst = frame_instances(arm, frames)
-    try:
-        renderer = OffscreenRenderer(width, height, samples=msaa)
-    except RenderError as exc:
-        raise InputError(str(exc)) from None
-    out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    with renderer, Progress(TextColumn("frames"), BarColumn(), MofNCompleteColumn(),
-                            TextColumn("{task.fields[item]}"), console=stderr_console()) as bar:
-        task = bar.add_task("frames", total=len(names), item="")
-        camera = renderer.camera(inst)
-        video = _VideoSink(video_path, (width, height), fps) if video_path else None
-        try:
-            for n, name in enumerate(names):
-                state = frames.hud(arm, n, env_name) if hud else None
-                image = renderer.frame(inst.frame(n), camera, state)
-                path = out / name
-                with atomic_path(path) as tmp:
-                    renderer.save_png(tmp, image)
-                written.append(path)
-                if video is not None:
-                    video.send(image)
-                bar.update(task, advance=1, item=name)
-            if video is not None:
-                written.append(video.close())
-                video = None
-        finally:
-            if video is not None:
-                video.abort()
-    return written
 
 
 def replay_animation(arm, source, spec: str):

@@ -1,0 +1,88 @@
+"""Offscreen frames to files: numbered PNGs (atomically, with a progress bar) and an MP4."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def render_frames(arm, frames, names: list[str], out: Path, size: tuple[int, int],
+                  video_path: Path | None, fps: float, env_name: str, msaa: int = 4,
+                  hud: bool = True) -> list[Path]:
+    """Frames (host.render.frames.Frames) rendered offscreen into out/<names[n]>, atomically,
+    with a rich progress bar on stderr; also an MP4 at video_path. Returns the written paths.
+
+    What `myoarm render`, `myoarm replay --out` and `myoarm demo` write.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from host.cli.common import stderr_console
+    from host.errors import InputError
+    from host.io.atomic import atomic_path
+    from host.render.frames import frame_instances
+    from host.render.offscreen import OffscreenRenderer, RenderError
+
+    width, height = size
+    inst = frame_instances(arm, frames)
+    try:
+        renderer = OffscreenRenderer(width, height, samples=msaa)
+    except RenderError as exc:
+        raise InputError(str(exc)) from None
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    with renderer, Progress(TextColumn("frames"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("{task.fields[item]}"), console=stderr_console()) as bar:
+        task = bar.add_task("frames", total=len(names), item="")
+        camera = renderer.camera(inst)
+        video = VideoSink(video_path, (width, height), fps) if video_path else None
+        try:
+            for n, name in enumerate(names):
+                state = frames.hud(arm, n, env_name) if hud else None
+                image = renderer.frame(inst.frame(n), camera, state)
+                path = out / name
+                with atomic_path(path) as tmp:
+                    renderer.save_png(tmp, image)
+                written.append(path)
+                if video is not None:
+                    video.send(image)
+                bar.update(task, advance=1, item=name)
+            if video is not None:
+                written.append(video.close())
+                video = None
+        finally:
+            if video is not None:
+                video.abort()
+    return written
+
+
+class VideoSink:
+    """An MP4 written through imageio-ffmpeg into a temporary file, renamed at close."""
+
+    def __init__(self, path: Path, size: tuple[int, int], fps: float):
+        import imageio_ffmpeg
+
+        from host.io.atomic import atomic_path
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._ctx = atomic_path(path)
+        tmp = self._ctx.__enter__()
+        self._writer = imageio_ffmpeg.write_frames(str(tmp), size, fps=fps, macro_block_size=2,
+                                                   quality=7, ffmpeg_log_level="error")
+        self._writer.send(None)  # start ffmpeg
+
+    def send(self, image) -> None:
+        self._writer.send(image.tobytes())
+
+    def close(self) -> Path:
+        self._writer.close()
+        self._ctx.__exit__(None, None, None)
+        return self.path
+
+    def abort(self) -> None:
+        import contextlib
+
+        with contextlib.suppress(Exception):
+            self._writer.close()
+        err = RuntimeError("aborted")
+        with contextlib.suppress(RuntimeError):
+            self._ctx.__exit__(RuntimeError, err, None)
