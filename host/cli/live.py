@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from host.cli.common import HelpFormatter, positive_rate
+from host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
 
 EXIT_INTERRUPTED = 130
 EXIT_RUN_FAILED = 1
@@ -26,7 +26,14 @@ def register(sub: argparse._SubParsersAction) -> None:
             "speed, the inverse-dynamics torque against the torque–speed line). The arm first "
             "moves slowly to the start pose, holds the final pose for 1 s, and the torque goes "
             "off on every exit (end, Ctrl-C, SIGTERM, errors). Without --hardware the emulator "
-            "runs in a child process and the run goes through the same code as real servos."
+            "runs in a child process and the run goes through the same code as real servos. "
+            "Unless --no-view, a window shows the muscles estimated from the measured angles "
+            "while the arm moves (a causal filter feeds the estimator sample by sample; the "
+            "window never holds the bus loop up). Keys: 1/2/3 (or A/B/C) the environment the "
+            "estimate assumes (the motion does not change), space pause the view, G ghost of "
+            "the commanded pose, R reset the camera, Q/Esc close (stops the run, torque off). "
+            "The HUD shows the servos' torque (current × torque per amp) against the inverse-"
+            "dynamics torque of the estimated motion as an RMS % of peak over the last 2 s."
         ),
         epilog=(
             "Exit status: 0 completed; 1 stopped by a hardware error or a lost port (the log "
@@ -64,8 +71,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--log", metavar="PATH",
                         help="log file (default: out/live/live-<UTC time>.jsonl)")
     parser.add_argument("--no-view", action="store_true",
-                        help="no live window (the only mode until the renderer exists)")
+                        help="no live window: print the result only (what CI and headless "
+                             "machines use)")
+    parser.add_argument("--size", metavar="WxH", type=parse_size, default=(1280, 720),
+                        help="window size in pixels (default: 1280x720)")
+    parser.add_argument("--no-hud", dest="hud", action="store_false",
+                        help="no HUD (time, activations, torques, the torque cross-check)")
+    parser.add_argument("--screenshot", metavar="FILE.png", type=Path,
+                        help="save the window's last frame as PNG when it closes")
+    parser.add_argument("--exit-at-end", action="store_true",
+                        help="close the window when the run ends (default: it stays open on "
+                             "the final state until you close it)")
     parser.set_defaults(func=run)
+
+
+def _num(value: float | None, unit: str) -> str:
+    return "—" if value is None else f"{value:.1f} {unit}"
 
 
 def default_log_path() -> Path:
@@ -81,7 +102,22 @@ def run(args: argparse.Namespace) -> int:
         baud=args.baud, arm=args.arm, env=args.env, motion=args.motion, rate_hz=args.rate,
         duration_s=args.duration, log=Path(args.log) if args.log else default_log_path(),
     )
-    outcome = run_session(request, out=sys.stdout)
+    if args.no_view:
+        outcome = run_session(request, out=sys.stdout)
+    else:
+        from host.live.viewed import ViewError, run_viewed
+
+        try:
+            outcome, stats = run_viewed(request, sys.stdout, size=args.size, hud=args.hud,
+                                        exit_at_end=args.exit_at_end,
+                                        screenshot=args.screenshot)
+        except ViewError as err:
+            print(f"{PROG}: error: {err}; or run without a window: myoarm live --no-view",
+                  file=sys.stderr)
+            return 2
+        print(f"view: {stats.frames} frames at {_num(stats.frame_hz, 'fps')}, sample-to-frame "
+              f"latency median {_num(stats.latency_ms_median, 'ms')}, p99 "
+              f"{_num(stats.latency_ms_p99, 'ms')}", flush=True)
     if outcome.result.stopped_by == "completed":
         return 0
     if outcome.result.stopped_by.startswith(("SIGINT", "SIGTERM")):

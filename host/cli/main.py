@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 from host.cli import (
     bench,
+    demo,
     estimate,
     live,
     log,
@@ -29,7 +30,8 @@ from host.cli import (
 from host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
-SUBCOMMANDS = (estimate, paper, render, live, log, scan, setup_servos, sim, bench, view, replay)
+SUBCOMMANDS = (demo, estimate, paper, render, live, log, scan, setup_servos, sim, bench, view,
+               replay)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import signal
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -145,16 +146,34 @@ def _raise_terminated(signum, frame):  # noqa: ARG001 - signal handler signature
     raise Terminated()
 
 
+class Stopped(Exception):
+    """The caller asked the loop to stop (the live window closed, or Ctrl-C on another thread)."""
+
+
+class StopRequest(threading.Event):
+    """An Event with the reason the run was stopped (shown as stopped_by)."""
+
+    reason = "stop requested"
+
+    def request(self, reason: str) -> None:
+        self.reason = reason
+        self.set()
+
+
 def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions = LiveOptions(),
-             on_cycle=None) -> LiveResult:
+             on_cycle=None, stop: threading.Event | None = None) -> LiveResult:
     """Play `motion` on `servos` (connected), logging every cycle to `log` (a LogWriter).
 
     on_cycle(record) is called after each cycle with the cycle's log record (per-joint lists,
     NaN where a value did not arrive; t from the log's start_monotonic); the live view hooks in
-    there, so it must not block. Returns the statistics; the torque is off on every way out.
+    there, so it must not block. `stop`: set it (from any thread) to end the run at the next
+    cycle, torque off, stopped_by "stop requested" — for a loop run on a worker thread, where
+    signals do not arrive (SIGTERM is handled here only on the main thread). Returns the
+    statistics; the torque is off on every way out.
     """
     result = LiveResult()
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main else None
     period = 1.0 / options.rate_hz
     try:
         first = servos.read_state(time.monotonic() + 0.2)
@@ -166,9 +185,13 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
         plan = _Plan(motion, first.q, soft_start_duration(servos, first.q, motion.start),
                      motion.duration, options.hold_s, period)
         payloads = servos.goal_payloads(plan.q)  # every pose checked and encoded before torque
+        if stop is not None and stop.is_set():
+            raise Stopped()
         servos.set_watchdog(options.watchdog_ms)
         servos.torque(True)
-        _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle)
+        _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, stop)
+    except Stopped:
+        result.stopped_by = getattr(stop, "reason", "stop requested")
     except KeyboardInterrupt:
         result.stopped_by = "SIGINT (Ctrl-C)"
     except Terminated:
@@ -183,7 +206,8 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
         result.stopped_by = f"error: {type(err).__name__}: {err}"
         raise
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if main:
+            signal.signal(signal.SIGTERM, previous)
         result.torque_off = servos.torque_off_all()
         try:
             log.write_summary(result.summary(options.rate_hz))
@@ -192,7 +216,7 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
     return result
 
 
-def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle) -> None:
+def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, stop) -> None:
     t0 = time.monotonic()
     # records are stamped from the log's origin (its metadata.start_monotonic), the grid from t0
     origin = float(getattr(log, "metadata", {}).get("start_monotonic", t0))
@@ -212,6 +236,8 @@ def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle) 
         last_start = start
         if k >= plan.slots:
             return
+        if stop is not None and stop.is_set():
+            raise Stopped()
         phase, cmd = plan.at(k)
         silent = start - last_command if last_command is not None else 0.0
         servos.send_goals(payloads[k])

@@ -9,6 +9,7 @@ at the top, anchored MARGIN px from the top-left corner; the font size follows t
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,6 +72,7 @@ class HudState:
     activation: np.ndarray  # (m,)
     joint_names: tuple[str, ...] = ()
     torque: np.ndarray | None = None  # (dof,) N·m
+    notes: tuple[str, ...] = ()  # extra lines below (live: the torque cross-check, the lag)
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,7 @@ def font_size(height: int) -> int:
     return int(np.clip(round(height / 32), 10, 18))
 
 
+@functools.lru_cache(maxsize=16)
 def _font(size: int):
     from PIL import ImageFont
 
@@ -120,22 +123,43 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
             value = "—" if not np.isfinite(tau) else f"{tau:+.2f} N·m"
             text.append(((x, y), f"τ {name}  {value}"))
             y += line
+    first_note = len(text)
+    for note in state.notes:
+        text.append(((x, y), note))
+        y += line
     width = int(bar_x0 + bar_w + 6 * fs)
-    width = max(width, int(x + 0.6 * fs * len(text[0][1]) + fs))
+    for _, s in [text[0], *text[first_note:]]:
+        width = max(width, int(x + 0.6 * fs * len(s) + fs))
     return HudLayout(font_size=fs, line=line, bars=np.array(bars, dtype=float).reshape(-1, 4),
                      text=text, size=(width, y + MARGIN))
 
 
-def text_image(lay: HudLayout) -> np.ndarray:
-    """(h, w, 4) uint8 RGBA: the HUD's text on transparent black."""
+@functools.lru_cache(maxsize=4096)
+def _line_image(text: str, size: int) -> np.ndarray:
+    """One line of text as (h, w, 4) uint8 RGBA, cached: a live HUD changes a few numbers a
+    frame, and PIL's text rendering costs ≈ 0.3 ms a line."""
     from PIL import Image, ImageDraw
 
-    image = Image.new("RGBA", lay.size, (0, 0, 0, 0))
-    draw = ImageDraw.Draw(image)
-    font = _font(lay.font_size)
-    for (x, y), s in lay.text:
-        draw.text((x, y), s, fill=TEXT_COLOUR, font=font)
-    return np.asarray(image)
+    font = _font(size)
+    left, top, right, bottom = font.getbbox(text)
+    image = Image.new("RGBA", (max(1, right), max(1, bottom)), (0, 0, 0, 0))
+    ImageDraw.Draw(image).text((0, 0), text, fill=TEXT_COLOUR, font=font)
+    out = np.asarray(image)
+    out.setflags(write=False)
+    return out
+
+
+def text_image(lay: HudLayout) -> np.ndarray:
+    """(h, w, 4) uint8 RGBA: the HUD's text on transparent black (lines composed from the
+    per-line cache)."""
+    w, h = lay.size
+    image = np.zeros((h, w, 4), dtype=np.uint8)
+    for (x, y), text in lay.text:
+        line = _line_image(text, lay.font_size)
+        lh, lw = min(line.shape[0], h - y), min(line.shape[1], w - x)
+        if lh > 0 and lw > 0:
+            np.maximum(image[y:y + lh, x:x + lw], line[:lh, :lw], out=image[y:y + lh, x:x + lw])
+    return image
 
 
 def bar_quads(state: HudState, lay: HudLayout) -> np.ndarray:

@@ -86,3 +86,36 @@ class VideoSink:
         err = RuntimeError("aborted")
         with contextlib.suppress(RuntimeError):
             self._ctx.__exit__(RuntimeError, err, None)
+
+
+def render_video(arm, frames, path: Path, size: tuple[int, int], fps: float, env_name: str,
+                 msaa: int = 0, hud: bool = True, progress=None) -> Path:
+    """Frames rendered offscreen straight into an MP4 at `path` (atomically; no PNGs).
+    `progress`: a rich Progress to add a task to (None: a bar of its own on stderr)."""
+    import contextlib
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from host.cli.common import stderr_console
+    from host.render.frames import frame_instances
+    from host.render.offscreen import OffscreenRenderer
+
+    inst = frame_instances(arm, frames)
+    own = progress is None
+    bar = Progress(TextColumn("video"), BarColumn(), MofNCompleteColumn(),
+                   console=stderr_console()) if own else progress
+    with OffscreenRenderer(*size, samples=msaa) as renderer, \
+            (bar if own else contextlib.nullcontext()):
+        task = bar.add_task("video", total=len(frames))
+        camera = renderer.camera(inst)
+        video = VideoSink(Path(path), size, fps)
+        try:
+            for n in range(len(frames)):
+                state = frames.hud(arm, n, env_name) if hud else None
+                video.send(renderer.frame(inst.frame(n), camera, state))
+                bar.advance(task)
+            done, video = video.close(), None
+        finally:
+            if video is not None:
+                video.abort()
+    return done

@@ -1,0 +1,105 @@
+"""`myoarm demo` / `make demo` (issue 6 §5): the whole demonstrator in one command.
+
+The simulated arm (the emulator in a child process, through the same code as real servos) plays
+the servo-demo motion in environment B — gravity; the estimate assumes the same environment as
+the arm's physics unless the viewer switches it. With a display the live window shows the
+estimated muscles while the arm moves; without one (CI, ssh) the run is logged and then
+replayed offscreen into OUT/demo.mp4 and a contact sheet OUT/demo-sheet.png. The log goes
+into OUT too; every path is printed.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+VIDEO_FPS = 30.0
+VIDEO_SIZE = (1280, 720)
+SHEET_ROWS, SHEET_COLS = 3, 4
+SHEET_TILE = (320, 240)
+
+
+@dataclass
+class DemoResult:
+    log: Path
+    video: Path | None = None
+    sheet: Path | None = None
+    windowed: bool = False
+    stopped_by: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def demo_log_path(out_dir: Path) -> Path:
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
+    return out_dir / f"demo-{stamp}.jsonl"
+
+
+def run_demo(out_dir: Path, out: TextIO, *, env: str = "B", window: bool | None = None,
+             rate_hz: float = 200.0, size: tuple[int, int] = VIDEO_SIZE,
+             progress=None) -> DemoResult:
+    """Run the demo; window None = a window when there is a display."""
+    from host.live.session import LiveRequest, run_session
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    request = LiveRequest(env=env, rate_hz=rate_hz, log=demo_log_path(out_dir))
+    windowed = has_display() if window is None else window
+    if windowed:
+        from host.live.viewed import run_viewed
+
+        outcome, _ = run_viewed(request, out, size=size)
+        return DemoResult(log=outcome.log, windowed=True,
+                          stopped_by=outcome.result.stopped_by)
+    outcome = run_session(request, out)
+    result = DemoResult(log=outcome.log, stopped_by=outcome.result.stopped_by)
+    if outcome.result.stopped_by != "completed":
+        return result
+    result.video, result.sheet = render_demo(outcome.log, env, out_dir, size, progress)
+    return result
+
+
+def render_demo(log_path: Path, env: str, out_dir: Path, size: tuple[int, int] = VIDEO_SIZE,
+                progress=None) -> tuple[Path, Path]:
+    """The logged run replayed offscreen: OUT/demo.mp4 at VIDEO_FPS over the whole log and a
+    SHEET_ROWS × SHEET_COLS contact sheet of evenly spaced moments (each tile with its HUD)."""
+    from host.model import DEFAULT_ARM, load_arm, load_environment
+    from host.recording.log import read_log
+    from host.render.frames import frames_from_log, log_span
+    from host.render.grid import compose, write_grid
+    from host.render.offscreen import OffscreenRenderer
+    from host.render.output import render_video
+
+    log = read_log(log_path)
+    arm = load_arm((log.metadata.get("arm") or {}).get("path") or DEFAULT_ARM)
+    environment = load_environment(env)
+    first, last = log_span(log)
+    times = np.arange(0.0, last + 1e-9, 1.0 / VIDEO_FPS)
+    frames = frames_from_log(arm, environment, log, times)
+    video = render_video(arm, frames, out_dir / "demo.mp4", size, VIDEO_FPS, env,
+                         progress=progress)
+    n = SHEET_ROWS * SHEET_COLS
+    picks = np.linspace(first, last, n)
+    sheet_frames = frames_from_log(arm, environment, log, picks)
+    from host.render.frames import frame_instances
+
+    inst = frame_instances(arm, sheet_frames)
+    tiles = np.empty((SHEET_ROWS, SHEET_COLS, SHEET_TILE[1], SHEET_TILE[0], 3), np.uint8)
+    with OffscreenRenderer(*SHEET_TILE, samples=4) as renderer:
+        camera = renderer.camera(inst)
+        for k in range(n):
+            hud = sheet_frames.hud(arm, k, env)
+            tiles[k // SHEET_COLS, k % SHEET_COLS] = renderer.frame(inst.frame(k), camera, hud)
+    step = (last - first) / (n - 1)
+    sheet = write_grid(out_dir / "demo-sheet.png", compose(
+        tiles, [f"{picks[r * SHEET_COLS]:.2f} s" for r in range(SHEET_ROWS)],
+        [f"+{c * step:.2f} s" for c in range(SHEET_COLS)]))
+    return video, sheet

@@ -1,0 +1,167 @@
+"""The live view's own process: follow a live log as it is written and show the estimate.
+
+    python -m host.live.follow LOG [--target window|offscreen] [--size WxH] [--no-hud]
+                                   [--exit-at-end] [--stats FILE] [--screenshot FILE]
+
+Why a process of its own: the renderer (llvmpipe here) holds the interpreter for milliseconds
+at a time, and a bus loop sharing its GIL would miss deadlines. As a separate process it only
+competes for a CPU, and the log the loop writes anyway is the hand-over — the loop does no
+extra work for it. `myoarm live` starts it (host.live.viewed) before anything moves.
+
+Protocol with the parent: one line on stdout — "ready" once the window (or the offscreen
+context) exists, or "error: …" and exit status 2. Then it waits for the log to appear, follows
+it, and exits when the window is closed (status 0), at the run's summary line with
+--exit-at-end or offscreen, or when the parent is gone. SIGINT is the parent's business (it
+stops the run): ignored here. --stats FILE gets a JSON object at exit: frames, frame_hz,
+latency_ms_median, latency_ms_p99, samples, skipped (written atomically); --screenshot FILE the
+last frame as PNG (tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+NICE = 10  # the view's scheduling priority below the bus loop's
+WAIT_FOR_LOG_S = 120.0  # the parent connects and checks the motion before the log appears
+
+
+def _parse(argv):
+    from host.cli.common import parse_size
+
+    p = argparse.ArgumentParser(prog="python -m host.live.follow")
+    p.add_argument("log", type=Path)
+    p.add_argument("--target", choices=("window", "offscreen"), default="window")
+    p.add_argument("--size", type=parse_size, default=(1280, 720))
+    p.add_argument("--no-hud", dest="hud", action="store_false")
+    p.add_argument("--exit-at-end", action="store_true")
+    p.add_argument("--stats", type=Path)
+    p.add_argument("--screenshot", type=Path)
+    p.add_argument("--max-fps", type=float, default=60.0)
+    return p.parse_args(argv)
+
+
+def _say(text: str) -> None:
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()
+
+
+def stats_of(view) -> dict:
+    lat = np.asarray(view.latencies_s if view is not None else [], dtype=float) * 1e3
+    return {
+        "frames": 0 if view is None else view.frames,
+        "frame_hz": None if view is None or not np.isfinite(view.frame_hz) else view.frame_hz,
+        "latency_ms_median": float(np.median(lat)) if lat.size else None,
+        "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None,
+        "samples": 0 if view is None else view.estimate.samples,
+        "skipped": 0 if view is None else view.estimate.skipped,
+    }
+
+
+def _view_inputs(metadata: dict):
+    """(arm, environments, the run's environment name) from a live log's metadata."""
+    from host.live.viewed import environments
+    from host.model import DEFAULT_ARM, load_arm
+
+
+    arm_path = (metadata.get("arm") or {}).get("path") or DEFAULT_ARM
+    env = metadata.get("environment") or {}
+    name = env.get("name") or "B"
+    envs, own = environments(name if name in ("A", "B", "C") else env.get("path") or "B")
+    return load_arm(arm_path), envs, own
+
+
+def main(argv=None) -> int:
+    from host.live.overlay import LiveEstimate, LogFollower, torque_per_unit
+
+    args = _parse(argv)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the bus loop and the emulator come first: this process takes the CPU they leave
+    with contextlib.suppress(OSError):
+        os.nice(NICE)
+    parent = os.getppid()
+    try:
+        if args.target == "offscreen":
+            from host.render.live_view import OffscreenTarget
+
+            surface = OffscreenTarget(args.size)
+        else:
+            from host.render.window import open_window
+
+            surface = open_window(args.size, title="myoarm live — connecting…")
+    except Exception as err:  # noqa: BLE001 - the parent shows the one line
+        _say(f"error: {' '.join(str(err).split())}")
+        return 2
+    _say("ready")
+    follower = LogFollower(args.log)
+    view = None
+    offscreen = args.target == "offscreen"
+    closing = (lambda: False) if offscreen else (lambda: surface.is_closing)
+    try:
+        started = time.monotonic()
+        pending: list = []
+        while follower.header is None:  # the parent connects, checks, then creates the log
+            pending = follower.poll()
+            if closing() or os.getppid() != parent:
+                return 0
+            if time.monotonic() - started > WAIT_FOR_LOG_S:
+                _say(f"error: {args.log} did not appear within {WAIT_FOR_LOG_S:g} s")
+                return 2
+            if not offscreen:
+                surface.ctx.clear(0.1, 0.1, 0.12)
+                surface.swap_buffers()
+            time.sleep(0.01)
+        meta = follower.metadata
+        arm, envs, own = _view_inputs(meta)
+        estimate = LiveEstimate(arm, envs, float(meta.get("rate_hz") or 200.0),
+                                torque_per_unit(meta))
+        for record in pending:  # lines that came with the header
+            estimate.feed(record)
+        origin = float(meta["start_monotonic"])
+        if offscreen:
+            from host.render.live_view import LiveView
+
+            view = LiveView(surface.scene, surface.screen, surface.present, arm, estimate,
+                            follower, origin, own, args.hud, args.max_fps, read=surface.read)
+            step = view.step
+        else:
+            from host.render.live_view import LiveWindowViewer
+
+            viewer = LiveWindowViewer(surface, arm, estimate, follower, origin, own, args.hud)
+            view, step = viewer.view, viewer.step
+        while not closing():
+            step()
+            if follower.ended or os.getppid() != parent:
+                view.finished = True
+                if args.exit_at_end or offscreen or os.getppid() != parent:
+                    break
+        return 0
+    finally:
+        follower.close()
+        if args.screenshot is not None and view is not None:
+            from host.io.atomic import atomic_path
+            from host.render.offscreen import OffscreenRenderer
+
+            with atomic_path(args.screenshot) as tmp:
+                OffscreenRenderer.save_png(tmp, view.capture())
+        if args.stats is not None:
+            from host.io.atomic import atomic_write
+
+            with atomic_write(args.stats) as fh:
+                fh.write(json.dumps(stats_of(view)))
+        if offscreen:
+            surface.release()
+        else:
+            surface.destroy()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

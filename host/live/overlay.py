@@ -1,0 +1,225 @@
+"""The live estimate (issue 6 §2): measured cycles → θ, θ̇, θ̈ → muscle states, sample by sample.
+
+The view follows the run's log as it is written (`LogFollower`: the live loop's own log line is
+the hand-over, so the bus loop does no extra work and never waits for the view) and feeds every
+new cycle to `LiveEstimate.feed`, once per frame. Per sample:
+
+- the causal Kalman estimator (host.recording.filters.CausalEstimator) turns the measured angle
+  and the servos' Present Velocity into θ, θ̇, θ̈ (a missing angle only predicts);
+- one StreamingEstimator per environment (A, B, C, or the run's own) turns them into muscle
+  states — all of them every sample, so switching environment shows a settled estimate at once
+  (the motion does not change, the estimate does);
+- the torque cross-check: the servos' torque (current × torque-per-amp, or load × stall torque)
+  against the inverse-dynamics torque of the estimated motion in the shown environment, as a
+  running RMS over the last CHECK_WINDOW_S. The ID torque lags the current by the filter's
+  θ̈ lag (shown beside it); the servo torque also carries friction and the rotor's inertia.
+
+A sample the estimator cannot take (a joint not seen yet, a filtered angle outside the joint's
+range) leaves the previous state in place and is counted; nothing is invented.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from host.errors import InputError
+from host.muscles.estimator import EstimatorOptions, MuscleStates, StreamingEstimator
+from host.recording.filters import CausalEstimator
+from host.recording.schema import FORMAT, LogFormatError
+
+CHECK_WINDOW_S = 2.0  # running RMS of the torque cross-check over this much of the past
+CLIP_RAD = math.radians(0.5)  # filtered angles this far past a joint's stop are put back on it
+
+
+class LogFollower:
+    """Reads a live log while it is being written: the header, then every complete cycle line
+    as it lands (the writer hands each line to the kernel in one write, so a reader sees whole
+    lines or a partial last one, which it keeps for the next poll). The summary line marks the
+    end of the run."""
+
+    def __init__(self, path) -> None:
+        self.path = Path(path)
+        self._fd: int | None = None
+        self._buf = b""
+        self.header: dict | None = None
+        self.summary: dict | None = None
+        self.lines = 0
+
+    def poll(self) -> list[dict]:
+        """The cycle records completed since the last poll ([] while the file does not exist)."""
+        if self._fd is None:
+            try:
+                self._fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+            except FileNotFoundError:
+                return []
+        chunks = [self._buf]
+        while True:
+            data = os.read(self._fd, 1 << 16)
+            if not data:
+                break
+            chunks.append(data)
+        raw = b"".join(chunks)
+        cut = raw.rfind(b"\n") + 1
+        self._buf = raw[cut:]
+        records = []
+        for line in raw[:cut].splitlines():
+            obj = json.loads(line)
+            self.lines += 1
+            if self.header is None:
+                if obj.get("format") != FORMAT:
+                    raise LogFormatError(self.path, 1, f"not a {FORMAT} log")
+                self.header = obj
+            elif "summary" in obj:
+                self.summary = obj["summary"]
+            else:
+                records.append(obj)
+        return records
+
+    @property
+    def metadata(self) -> dict:
+        return {} if self.header is None else self.header["metadata"]
+
+    @property
+    def ended(self) -> bool:
+        return self.summary is not None
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def torque_per_unit(metadata: dict) -> np.ndarray:
+    """N·m per logged `cur` unit per joint, from the log's servo models: torque per amp for
+    servos that measure current, stall torque for those logging load (a fraction of stall)."""
+    from host.bus.profiles import load_profile
+
+    servos = metadata.get("servos", {}).get("servos", [])
+    out = []
+    for info in servos:
+        motor = load_profile(info["model_name"]).motor
+        out.append(motor.torque_per_amp if motor.has_current_sensor else motor.stall_torque)
+    if len(out) != len(metadata.get("joints", [])):
+        return np.full(len(metadata.get("joints", [])), np.nan)  # no servo info: no check
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class LiveSample:
+    """The newest estimate in one environment."""
+
+    t: float  # s, log time of the measurement
+    q: np.ndarray  # (dof,) rad, the filtered angle the muscles are drawn on
+    cmd_q: np.ndarray  # (dof,) rad, commanded
+    states: MuscleStates | None  # one sample (1-D arrays); None before the first estimate
+
+
+class RunningRms:
+    """RMS of a − b per joint over the last `window_s` seconds of samples (NaN ignored), and the
+    peak |b| seen in that window, for a % of peak."""
+
+    def __init__(self, dof: int, window_s: float = CHECK_WINDOW_S) -> None:
+        self.window_s = float(window_s)
+        self._rows: collections.deque = collections.deque()
+        self._sum = np.zeros(dof)
+        self._n = np.zeros(dof)
+
+    def add(self, t: float, a: np.ndarray, b: np.ndarray) -> None:
+        d2 = (np.asarray(a, float) - np.asarray(b, float)) ** 2
+        ok = np.isfinite(d2)
+        d2 = np.where(ok, d2, 0.0)
+        self._rows.append((t, d2, ok, np.where(np.isfinite(b), np.abs(b), 0.0)))
+        self._sum += d2
+        self._n += ok
+        while self._rows and self._rows[0][0] < t - self.window_s:
+            _, old, old_ok, _ = self._rows.popleft()
+            self._sum -= old
+            self._n -= old_ok
+
+    @property
+    def rms(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self._n > 0, np.sqrt(np.maximum(self._sum, 0.0) / self._n), np.nan)
+
+    @property
+    def peak(self) -> np.ndarray:
+        if not self._rows:
+            return np.full(self._sum.shape, np.nan)
+        return np.max([r[3] for r in self._rows], axis=0)
+
+    @property
+    def percent_of_peak(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return 100.0 * self.rms / self.peak
+
+
+class LiveEstimate:
+    """The live estimator of one run: feed it cycle records, read `latest(env)`."""
+
+    def __init__(self, arm, environments: dict, rate_hz: float,
+                 torque_per_unit, options: EstimatorOptions | None = None) -> None:
+        self.arm = arm
+        self.names = tuple(environments)
+        self.filter = CausalEstimator(rate_hz, dof=arm.dof)
+        self.lag_s = self.filter.lag_s
+        options = options or EstimatorOptions()
+        self._estimators = {name: StreamingEstimator(arm, env, options)
+                            for name, env in environments.items()}
+        self._latest: dict[str, MuscleStates | None] = dict.fromkeys(environments)
+        self._torque_per_unit = np.asarray(torque_per_unit, dtype=float)
+        self.checks = {name: RunningRms(arm.dof) for name in environments}
+        self.t = math.nan
+        self.q = np.full(arm.dof, np.nan)
+        self.cmd_q = np.full(arm.dof, np.nan)
+        self.samples = 0
+        self.skipped = 0  # samples the estimator could not take (see the module docstring)
+        self.phase = ""
+        self._lower, self._upper = np.asarray(arm.lower, float), np.asarray(arm.upper, float)
+
+    def feed(self, record: dict) -> None:
+        """One cycle record of the live loop (host.live.loop: t, q, qd, cur, cmd_q, phase)."""
+        t = float(record["t"])
+        q = np.asarray(record["q"], dtype=float)
+        theta, thetad, thetadd = self.filter.step(t, q, np.asarray(record["qd"], dtype=float))
+        self.t, self.phase = t, record["phase"]
+        self.cmd_q = np.asarray(record["cmd_q"], dtype=float)
+        self.samples += 1
+        if not np.isfinite(theta).all():
+            self.skipped += 1
+            return
+        # the filtered angle may overshoot a joint's stop by a hair (quantisation, the filter):
+        # put it back on the stop; farther out is a real excursion and is skipped
+        inside = (theta >= self._lower - CLIP_RAD) & (theta <= self._upper + CLIP_RAD)
+        if not inside.all():
+            self.skipped += 1
+            return
+        theta = np.clip(theta, self._lower, self._upper)
+        self.q = theta
+        servo_tau = np.asarray(record["cur"], dtype=float) * self._torque_per_unit
+        for name, est in self._estimators.items():
+            try:
+                state = est.step(t, theta, thetad, thetadd)
+            except InputError:  # a sample the estimator refuses: no state from it
+                self.skipped += 1
+                est.reset()
+                continue
+            self._latest[name] = state
+            self.checks[name].add(t, state.tau, servo_tau)
+
+    def latest(self, env: str) -> LiveSample:
+        return LiveSample(self.t, self.q, self.cmd_q, self._latest[env])
+
+    def hud_notes(self, env: str) -> tuple[str, ...]:
+        """HUD lines: the torque cross-check and the estimator's lag."""
+        pct = self.checks[env].percent_of_peak
+        text = "  ".join(f"{j} {p:.0f} %" if np.isfinite(p) else f"{j} —"
+                         for j, p in zip(self.arm.joint_names, pct, strict=True))
+        return (f"servo vs ID torque, RMS of peak ({CHECK_WINDOW_S:g} s): {text}",
+                f"estimate lag ≈ {self.lag_s * 1e3:.0f} ms (causal θ̈)")

@@ -1,0 +1,242 @@
+"""The live overlay end to end (issue 6 §2, §6): a live run against the emulator with its view
+(offscreen EGL, and a real glfw window under Xvfb), the causal live estimate against the
+zero-phase replay of the same log, the view following a log as it is written, and the ways a
+view can end a run.
+
+Tolerances, live (causal Kalman, ≈ 23 ms lag in θ̈) against replay (zero-phase Savitzky–Golay)
+on the motion phase of the servo-demo run in env B: joint torque RMS difference ≤ 10 % of the
+replay's peak (measured ≈ 5 %), activation |difference| 95th percentile ≤ 0.05 (≈ 0.01), angle
+RMS difference ≤ 0.2° (≈ 0.04°).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_view import _env, display  # noqa: F401 - the Xvfb fixture
+
+from host.live.follow import _view_inputs
+from host.live.overlay import LiveEstimate, LogFollower, RunningRms, torque_per_unit
+from host.live.session import LiveRequest
+from host.live.viewed import run_viewed
+from host.recording.log import LogWriter, read_log
+from host.render.scene import BACKGROUND
+
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)  # real time on a VM that stalls
+
+SIZE = (320, 240)
+TAU_RMS_PCT = 10.0
+ACT_P95 = 0.05
+Q_RMS_DEG = 0.2
+
+
+def _foreground(image: np.ndarray) -> float:
+    """Fraction of pixels that are not the background colour."""
+    bg = np.round(np.asarray(BACKGROUND) * 255).astype(int)
+    return float(np.mean(np.abs(image.astype(int) - bg).sum(axis=-1) > 30))
+
+
+@pytest.fixture(scope="module")
+def offscreen_run(tmp_path_factory):
+    """The default live run (servo-demo, env B, 200 Hz) with the offscreen view."""
+    tmp = tmp_path_factory.mktemp("live_view")
+    out = io.StringIO()
+    request = LiveRequest(log=tmp / "live.jsonl", sim_args=("--seed", "3"))
+    outcome, stats = run_viewed(request, out, target="offscreen", size=SIZE,
+                                screenshot=tmp / "last.png")
+    return outcome, stats, tmp, out.getvalue()
+
+
+def test_offscreen_view_follows_the_whole_run(offscreen_run):
+    from PIL import Image
+
+    outcome, stats, tmp, text = offscreen_run
+    assert outcome.result.stopped_by == "completed", text
+    assert all(outcome.result.torque_off.values())
+    log = read_log(tmp / "live.jsonl")
+    assert not log.truncated
+    assert stats.samples == len(log.cycles)  # every cycle reached the estimator, in order
+    assert stats.frames > 20 and stats.frame_hz > 5
+    assert stats.latency_ms_median is not None and 0 < stats.latency_ms_median < 1000
+    image = np.asarray(Image.open(tmp / "last.png").convert("RGB"))
+    assert image.shape == (SIZE[1], SIZE[0], 3)
+    assert _foreground(image) > 0.05  # the arm, its muscles, the grid and the HUD
+
+
+def test_live_estimate_agrees_with_the_replay(offscreen_run):
+    """What the view computed (the same records, fed the same way) against `myoarm replay`."""
+    from host.replay.pipeline import load_source, replay
+
+    _, _, tmp, _ = offscreen_run
+    path = tmp / "live.jsonl"
+    follower = LogFollower(path)
+    records = follower.poll()
+    assert follower.ended
+    arm, envs, own = _view_inputs(follower.metadata)
+    assert own == "B"
+    live = LiveEstimate(arm, {"B": envs["B"]}, 200.0, torque_per_unit(follower.metadata))
+    t, tau, act, q = [], [], [], []
+    for rec in records:
+        live.feed(rec)
+        s = live.latest("B").states
+        if rec["phase"] == "motion" and s is not None:
+            t.append(rec["t"])
+            tau.append(s.tau)
+            act.append(s.activation)
+            q.append(live.q)
+    t, tau, act, q = map(np.asarray, (t, tau, act, q))
+    assert t.size > 400
+    states, _ = replay(arm, envs["B"], load_source(path, arm))
+
+    def at(y):
+        return np.stack([np.interp(t, states.t, y[:, j]) for j in range(y.shape[1])], axis=-1)
+
+    peak = np.nanmax(np.abs(at(states.tau)), axis=0)
+    tau_pct = np.sqrt(np.nanmean((tau - at(states.tau)) ** 2, axis=0)) / peak * 100
+    act_p95 = np.nanpercentile(np.abs(act - at(states.activation)), 95)
+    q_deg = np.degrees(np.sqrt(np.nanmean((q - at(states.q)) ** 2, axis=0)))
+    print(f"live vs replay: torque RMS {tau_pct.round(2)} % of peak, activation p95 "
+          f"{act_p95:.4f}, angle RMS {q_deg.round(3)} deg")
+    assert np.all(tau_pct <= TAU_RMS_PCT)
+    assert act_p95 <= ACT_P95
+    assert np.all(q_deg <= Q_RMS_DEG)
+
+
+def test_follower_keeps_partial_lines_and_sees_the_end(tmp_path):
+    path = tmp_path / "run.jsonl"
+    follower = LogFollower(path)
+    assert follower.poll() == [] and follower.header is None  # not there yet
+    writer = LogWriter(path, {"joints": ["J1", "J2"], "rate_hz": 200.0})
+    rec = {"t": 0.01, "cycle": 0, "phase": "start", "cmd_q": [0.0, 0.1], "q": [0.0, None],
+           "qd": [0.0, 0.0], "cur": [0.1, 0.2], "missing": [False, True], "retries": 0,
+           "bus_errors": {}, "overrun": False}
+    writer.write_cycle(rec)
+    assert follower.poll()[0]["q"] == [0.0, None] and follower.metadata["rate_hz"] == 200.0
+    with open(path, "ab") as fh:  # a line the writer has only half written
+        fh.write(b'{"t":0.02,"cycle":1,')
+    assert follower.poll() == []
+    with open(path, "ab") as fh:
+        fh.write(b'"phase":"start"}\n{"summary":{"cycles":2}}\n')
+    assert [r["cycle"] for r in follower.poll()] == [1]
+    assert follower.ended and follower.summary == {"cycles": 2}
+    writer.close()
+    follower.close()
+
+
+def test_running_rms_window():
+    rms = RunningRms(1, window_s=1.05)
+    for k in range(30):
+        rms.add(0.1 * k, np.array([1.0 if k < 20 else 3.0]), np.array([0.0 if k % 2 else 2.0]))
+    # the last 1.05 s: samples 19…29 (t ≥ 1.85)
+    a = np.array([1.0] + [3.0] * 10)
+    b = np.array([0.0 if k % 2 else 2.0 for k in range(19, 30)])
+    assert rms.rms[0] == pytest.approx(np.sqrt(np.mean((a - b) ** 2)))
+    assert rms.peak[0] == 2.0 and rms.percent_of_peak[0] == pytest.approx(50 * rms.rms[0])
+    rms.add(3.0, np.array([np.nan]), np.array([1.0]))  # NaN counts for nothing
+    assert np.isfinite(rms.rms[0])
+
+
+def _live_cli(*args, env, timeout=180.0):
+    return subprocess.run([sys.executable, "-m", "host.cli.main", "live", *map(str, args)],
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_live_window_under_xvfb(display, tmp_path):  # noqa: F811 - the fixture
+    from PIL import Image
+
+    done = _live_cli("--log", tmp_path / "w.jsonl", "--size", "320x240", "--exit-at-end",
+                     "--screenshot", tmp_path / "w.png", "--duration", "3",
+                     env=_env(DISPLAY=display))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "stopped by: completed; torque J1: off, J2: off" in done.stdout
+    assert "view:" in done.stdout and "latency" in done.stdout
+    image = np.asarray(Image.open(tmp_path / "w.png").convert("RGB"))
+    assert image.shape == (240, 320, 3) and _foreground(image) > 0.05
+    assert not read_log(tmp_path / "w.jsonl").truncated
+
+
+def _view_children() -> list[int]:
+    """PIDs of this process's host.live.follow children."""
+    me = os.getpid()
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmd = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        if ppid == me and b"host.live.follow" in cmd:
+            pids.append(int(entry.name))
+    return pids
+
+
+def test_a_closed_view_stops_the_run_with_the_torque_off(tmp_path):
+    path = tmp_path / "c.jsonl"
+
+    def close_the_view():  # as if the user closed the window, mid-motion
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if path.exists() and path.stat().st_size > 60_000:
+                for pid in _view_children():
+                    os.kill(pid, signal.SIGTERM)
+                return
+            time.sleep(0.05)
+
+    closer = threading.Thread(target=close_the_view, daemon=True)
+    closer.start()
+    outcome, _ = run_viewed(LiveRequest(log=path), io.StringIO(), target="offscreen",
+                            size=SIZE, exit_at_end=True)
+    closer.join(5)
+    assert outcome.result.stopped_by == "window closed"
+    assert outcome.result.torque_off == {"J1": True, "J2": True}
+    log = read_log(path)
+    assert log.summary["stopped_by"] == "window closed"
+    assert "hold" not in set(log.cycles.phase)  # stopped before the end of the motion
+
+
+def test_no_display_fails_before_anything_moves(tmp_path):
+    done = _live_cli("--log", tmp_path / "n.jsonl", env=_env())
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--no-view" in lines[0] and "display" in lines[0].lower()
+    assert not (tmp_path / "n.jsonl").exists()
+    assert "bus" not in done.stdout  # no bus was opened
+
+
+def test_demo_without_a_display_writes_video_sheet_and_log(tmp_path):
+    import imageio_ffmpeg
+    from PIL import Image
+
+    done = subprocess.run([sys.executable, "-m", "host.cli.main", "demo", "--out",
+                           tmp_path / "demo", "--size", "320x240"], env=_env(),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    paths = dict(line.split(": ", 1) for line in done.stdout.splitlines()
+                 if line.startswith(("log: ", "video: ", "contact sheet: ")))
+    video, sheet, log = Path(paths["video"]), Path(paths["contact sheet"]), Path(paths["log"])
+    assert video == tmp_path / "demo" / "demo.mp4" and log.parent == tmp_path / "demo"
+    assert not read_log(log).truncated
+    reader = imageio_ffmpeg.read_frames(str(video))
+    meta = reader.__next__()
+    frames = [np.frombuffer(f, np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
+              for f in reader]
+    assert tuple(meta["size"]) == (320, 240) and len(frames) > 100  # ≈ 30 fps over ≈ 6 s
+    assert _foreground(frames[len(frames) // 2]) > 0.05
+    assert not np.array_equal(frames[10], frames[len(frames) // 2])  # the arm moves
+    image = np.asarray(Image.open(sheet).convert("RGB"))
+    assert image.shape[0] > 600 and image.shape[1] > 1200 and _foreground(image) > 0.2
+    summary = json.dumps(read_log(log).summary)
+    assert '"stopped_by": "completed"' in summary
