@@ -44,6 +44,7 @@ from sim.motor import SensorNoise
 __all__ = ["Plant", "SensorNoise", "ServoMount"]
 
 _NOISE_BLOCK = 1024  # steps of sensor noise drawn at once
+_REST_RATE = 1e-2  # rad/s: a joint on its stop this slow is at rest there (truth only)
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,77 @@ def _accel(geom, env, moving, armature, theta, q, qd, tq, m, scratch, qdd):
     for j in range(dof):
         qdd[j] = tq[j] - tau[moving[j]]
     _solve(m, qdd, dof)
+
+
+@numba.njit(cache=True)
+def _true_rows(geom, env, moving, limits, q, qd, tq, qdd, tau_arm):
+    """Per row of q, q̇, tq (N, dof): the true q̈ and τ_arm = M(q) q̈ + h(q, q̇) into qdd, tau_arm.
+
+    (M + A) q̈ = tq − h, except for joints held on a hard stop: a joint exactly on its stop
+    (the step kernel puts it back there), not leaving it, is held (q̈ = 0) while the stop has
+    to push (its reaction (M + A) q̈ + h − tq points out of the stop); the held set is found by
+    a small active-set iteration. τ_arm of a held joint includes the stop's reaction."""
+    nj = geom.shape[0]
+    dof = moving.shape[0]
+    theta = geom[:, 4].copy()
+    scratch = np.empty((3, nj))
+    mfull = np.empty((dof, dof))
+    m = np.empty((dof, dof))
+    h = np.empty(dof)
+    k = np.empty(dof)
+    held = np.zeros(dof, dtype=np.bool_)
+    side = np.zeros(dof)  # -1 on the lower stop, +1 on the upper, 0 off the stops
+    vel = np.zeros(nj)
+    acc = np.zeros(nj)
+    tau = np.empty(nj)
+    for r in range(q.shape[0]):
+        _mass(geom, env, moving, limits[2], theta, q[r], mfull, scratch)
+        for i in range(nj):
+            vel[i] = 0.0
+            acc[i] = 0.0
+        for j in range(dof):
+            vel[moving[j]] = qd[r, j]
+        rnea_sample(geom[:, 0], geom[:, 1], geom[:, 2], geom[:, 3], env[0], env[1], env[2],
+                    theta, vel, acc, tau)
+        for j in range(dof):
+            h[j] = tau[moving[j]]
+            held[j] = False
+            side[j] = 0.0
+            if q[r, j] == limits[0, j] and qd[r, j] <= _REST_RATE:
+                side[j] = -1.0
+            elif q[r, j] == limits[1, j] and qd[r, j] >= -_REST_RATE:
+                side[j] = 1.0
+        for _ in range(2 * dof + 1):
+            for i in range(dof):
+                k[i] = 0.0 if held[i] else tq[r, i] - h[i]
+                for j in range(dof):
+                    m[i, j] = 0.0 if held[i] or held[j] else mfull[i, j]
+                if held[i]:
+                    m[i, i] = 1.0
+            _solve(m, k, dof)
+            changed = False
+            for j in range(dof):
+                if side[j] == 0.0:
+                    continue
+                if not held[j] and k[j] * side[j] > 0.0:  # accelerating into the stop
+                    held[j] = True
+                    changed = True
+                elif held[j]:
+                    lam = h[j] - tq[r, j]
+                    for i in range(dof):
+                        lam += mfull[j, i] * k[i]
+                    if lam * side[j] > 0.0:  # the stop would have to pull: released
+                        held[j] = False
+                        changed = True
+            if not changed:
+                break
+        for j in range(dof):
+            qdd[r, j] = k[j]
+            acc[moving[j]] = k[j]
+        rnea_sample(geom[:, 0], geom[:, 1], geom[:, 2], geom[:, 3], env[0], env[1], env[2],
+                    theta, vel, acc, tau)
+        for j in range(dof):
+            tau_arm[r, j] = tau[moving[j]]
 
 
 @numba.njit(cache=True)
@@ -337,6 +409,43 @@ class Plant:
     def pwm(self) -> np.ndarray:
         """PWM each servo applied over the last step (servo frame, 885 = 100 %)."""
         return self._ss[:, mo.S_PWM].copy()
+
+    def truth_into(self, row: np.ndarray) -> None:
+        """Copy the true state into `row` (2·dof + servos,): q, q̇, then each servo's motor
+        torque (joint sign). Cheap enough for every step (sim.truth records with it)."""
+        n = self._x.shape[0]
+        row[:n] = self._x
+        row[n:] = self._ss[:, mo.S_TAU]
+
+    def true_dynamics(self, q: np.ndarray, qd: np.ndarray,
+                      servo_tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For rows of true q, q̇ (N, dof) and per-servo motor torques (N, servos), as
+        `truth_into` gives them: (τ_motor per joint, q̈, τ_arm), each (N, dof).
+
+        q̈ is the instantaneous acceleration of the step's equation of motion at that state,
+        (M + diag(armature)) q̈ = τ_motor − friction(q̇) − h(q, q̇), and τ_arm = M(q) q̈ + h(q, q̇)
+        = τ_motor − friction − armature·q̈: the torque the servos deliver to the links, i.e. the
+        arm's inverse dynamics of the true motion. A joint held on a hard stop has q̈ = 0 (the
+        others move with it fixed) and its τ_arm includes the stop's reaction: it is still the
+        inverse dynamics of the true motion, no longer what the servo alone delivers."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        qd = np.ascontiguousarray(qd, dtype=np.float64)
+        servo_tau = np.asarray(servo_tau, dtype=np.float64)
+        dof = self.arm.dof
+        tau_motor = np.zeros((q.shape[0], dof))
+        friction = np.zeros((q.shape[0], dof))
+        for i, row in enumerate(self._pp):
+            j = int(row[mo.P_DOF])
+            tau_motor[:, j] += servo_tau[:, i]
+            if self._friction:
+                w = qd[:, j]
+                friction[:, j] += (row[mo.P_COULOMB] * np.tanh(w / row[mo.P_W_SMOOTH])
+                                   + row[mo.P_VISCOUS] * w)
+        net = np.ascontiguousarray(tau_motor - friction)
+        qdd = np.empty_like(q)
+        tau_arm = np.empty_like(q)
+        _true_rows(self._geom, self._env, self._moving, self._limits, q, qd, net, qdd, tau_arm)
+        return tau_motor, qdd, tau_arm
 
     def gravity_torque(self) -> np.ndarray:
         """Static torque (N·m) the arm needs at the present q in env (zero rates), per dof."""

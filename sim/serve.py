@@ -11,6 +11,9 @@ use it for ground truth and faults on demand):
     overload ID              the servo's motor reports an overload (Shutdown applies)
     hangup                   close the pty as if the adapter were unplugged
     quit                     stop serving (as SIGTERM)
+
+With --truth FILE the true state of every physics step goes to FILE (sim/truth.py), written
+out every 0.1 s and completed on every way out (SIGTERM, SIGINT, SIGHUP, quit, an error).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import select
 import signal
 import sys
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 from host.model.arm import Arm, Environment
 from sim.server import EmulatorServer, Faults, ServoSpec
@@ -40,6 +44,7 @@ class ServeOptions:
     faults: Faults
     overload_ids: tuple[int, ...] = ()
     hangup_after_s: float | None = None
+    truth: Path | None = None  # write the true state here (format: sim/truth.py)
 
 
 def parse_servos(text: str) -> list[ServoSpec]:
@@ -135,6 +140,13 @@ def run(options: ServeOptions) -> int:
     server = EmulatorServer(options.arm, options.env, options.servos,
                             baud_bps=options.baud_bps, seed=options.seed, noise=noise,
                             faults=options.faults)
+    if options.truth is not None:
+        try:
+            server.record_truth(options.truth)
+        except OSError as err:
+            from host.errors import InputError
+
+            raise InputError(f"--truth {options.truth}: {err.strerror or err}") from None
     stop = {"flag": False}
 
     def _stop(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -143,7 +155,13 @@ def run(options: ServeOptions) -> int:
     # handlers first: a parent may signal as soon as it has read the path
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    path = server.open(link=options.link)
+    if options.truth is not None:  # a lost terminal must not cut the truth file short
+        signal.signal(signal.SIGHUP, _stop)
+    try:
+        path = server.open(link=options.link)
+    except BaseException:
+        server.close()
+        raise
     print(path, flush=True)
     control = _Control(server)
     for sid in options.overload_ids:

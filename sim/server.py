@@ -27,6 +27,7 @@ from sim.device import Servo
 from sim.dispatch import ServoBus
 from sim.plant import Plant, SensorNoise
 from sim.protocol import PacketParser
+from sim.truth import TruthRecorder
 from sim.wire import WireSchedule, host_baud
 
 SPIN_BELOW_S = 1e-3  # waits shorter than this spin instead of sleeping
@@ -103,6 +104,7 @@ class EmulatorServer:
         self.link: Path | None = None
         self._t0 = 0.0
         self._running = False
+        self.truth: TruthRecorder | None = None  # see record_truth
 
     # -- the pty ---------------------------------------------------------------------------
 
@@ -143,9 +145,18 @@ class EmulatorServer:
                 return
         raise KeyError(f"no servo with ID {servo_id}")
 
+    def record_truth(self, path: Path | str) -> None:
+        """Write the true state of every physics step to `path` (format: sim/truth.py) from
+        now until close()."""
+        self.truth = TruthRecorder(path, self.plant, self.arm.joint_names)
+
     def close(self) -> None:
         self._running = False
-        self.hangup()
+        try:
+            self.hangup()
+        finally:
+            if self.truth is not None:
+                self.truth.close()
 
     # -- the loop --------------------------------------------------------------------------
 
@@ -169,6 +180,8 @@ class EmulatorServer:
             # physics fills the gaps: never past the moment the next reply is due
             due = self.wire.next_due()
             self._advance_physics(now, until=None if due is None else due - PHYSICS_GUARD_S)
+            if self.truth is not None and self.wire.next_due() is None:
+                self.truth.maybe_flush()  # between replies, not while one is waiting
             if on_turn is not None:
                 on_turn()
             self._wait_and_read()
@@ -209,6 +222,8 @@ class EmulatorServer:
             readings = self.plant.step(commands)
             for servo, r in zip(self.servos, readings, strict=True):
                 servo.report(r, self.plant.t)  # the servos live on simulated time
+            if self.truth is not None:
+                self.truth.record(self._t0)
             steps += 1
         self.stats.physics_steps += steps
         if steps:

@@ -4,7 +4,8 @@ zero-phase replay of the same log, the view following a log as it is written, an
 view can end a run.
 
 Tolerances, live (causal Kalman, ≈ 23 ms lag in θ̈) against replay (zero-phase Savitzky–Golay)
-on the motion phase of the servo-demo run in env B: joint torque RMS difference ≤ 10 % of the
+on the motion phase of the servo-demo run in env B, at least 100 ms after any missing sample
+or stall: joint torque RMS difference ≤ 10 % of the
 replay's peak (measured ≈ 5 %), activation |difference| 95th percentile ≤ 0.05 (≈ 0.01), angle
 RMS difference ≤ 0.2° (≈ 0.04°).
 """
@@ -38,6 +39,7 @@ SIZE = (320, 240)
 TAU_RMS_PCT = 10.0
 ACT_P95 = 0.05
 Q_RMS_DEG = 0.2
+RECOVER_S = 0.1  # compared only this long after any gap (see the test)
 
 
 def _foreground(image: np.ndarray) -> float:
@@ -95,7 +97,15 @@ def test_live_estimate_agrees_with_the_replay(offscreen_run):
             act.append(s.activation)
             q.append(live.q)
     t, tau, act, q = map(np.asarray, (t, tau, act, q))
-    assert t.size > 400
+    # only where both had measurements to work on: ≥ RECOVER_S after a missing sample or a
+    # hole in the cycle grid (a machine stall), which the causal filter coasts through and
+    # the zero-phase replay bridges
+    c = read_log(path).cycles
+    holes = np.r_[c.t[c.missing.any(axis=1)], c.t[1:][np.diff(c.t) > 1.5 / 200.0]]
+    since = t[:, None] - holes[None, :]
+    clean = ~((since >= 0) & (since < RECOVER_S)).any(axis=1)
+    t, tau, act, q = t[clean], tau[clean], act[clean], q[clean]
+    assert t.size > 100  # of ≈ 600: this VM stalls processes several times a second
     states, _ = replay(arm, envs["B"], load_source(path, arm))
 
     def at(y):
@@ -110,6 +120,24 @@ def test_live_estimate_agrees_with_the_replay(offscreen_run):
     assert np.all(tau_pct <= TAU_RMS_PCT)
     assert act_p95 <= ACT_P95
     assert np.all(q_deg <= Q_RMS_DEG)
+
+
+def test_replay_of_the_live_log_writes_the_torque_cross_check(offscreen_run, tmp_path, capsys):
+    """Issue 6 §4 on replay: the sim run recorded the emulator's truth beside its log; the
+    replay compares the ID torque of the measured motion with it and with the servo current."""
+    from host.cli.main import main
+
+    _, _, tmp, _ = offscreen_run
+    log = read_log(tmp / "live.jsonl")
+    assert (tmp / log.metadata["emulator_truth"]).is_file()
+    assert main(["replay", str(tmp / "live.jsonl"), "--csv", str(tmp_path / "est.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "torque cross-check" in err and "emulator truth" in err
+    figures = json.loads((tmp_path / "live-torque.json").read_text())
+    print(figures["rms_true_pct"], figures["all_motion"])
+    assert all(v <= 5.0 for v in figures["rms_true_pct"].values())  # the issue's target
+    assert (tmp_path / "live-torque.png").stat().st_size > 10_000
+    assert (tmp_path / "live-torque.csv").read_text().startswith("t,")
 
 
 def test_follower_keeps_partial_lines_and_sees_the_end(tmp_path):

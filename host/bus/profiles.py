@@ -14,6 +14,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import host
 from host.bus.profile import Item, MotorFigures, Profile
 from host.model.errors import ConfigError
@@ -328,3 +330,10 @@ def fast_read_min_firmware(model_name: str) -> int | None:
     """The firmware a model needs for FAST_SYNC_READ (None: not known to have it)."""
     m = re.match(r"X[A-Z]*(\d{3})-", model_name)
     return FAST_READ_MIN_FIRMWARE.get(m.group(1)) if m else None
+
+
+def torque_factors(profiles) -> np.ndarray:
+    """N·m per Present Current/Load value in SI (A, or fraction of stall), per servo:
+    torque_per_amp for servos with a current sensor, stall_torque for those reporting load."""
+    return np.array([p.motor.torque_per_amp if p.motor.has_current_sensor
+                     else p.motor.stall_torque for p in profiles], dtype=float)

@@ -29,6 +29,7 @@ from host.bus.profiles import (
     fast_read_min_firmware,
     load_profile,
     profile_by_number,
+    torque_factors,
     value_range,
 )
 from host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError
@@ -159,9 +160,7 @@ class ArmServos:
         self._cur_factor = np.array([
             it[0].si_factor if p.motor.has_current_sensor else LOAD_FRACTION_PER_UNIT
             for p, it in zip(self.profiles, self._state_items, strict=True)])
-        self._torque_factor = np.array([
-            p.motor.torque_per_amp if p.motor.has_current_sensor else p.motor.stall_torque
-            for p in self.profiles])
+        self._torque_factor = torque_factors(self.profiles)
 
     @property
     def dof(self) -> int:

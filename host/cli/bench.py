@@ -25,6 +25,7 @@ BENCHES: dict[str, str] = {
     "sim": "bench.sim",
     "bus": "bench.bus",
     "render": "bench.render",
+    "latency": "bench.latency",
 }
 
 

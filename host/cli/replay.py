@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from host.cli.common import (
@@ -147,10 +148,7 @@ def run(args: argparse.Namespace) -> int:
     states, extras = replay(arm, env, source)
     written = []
     if source.log is not None:
-        # torque cross-check: wired in by host/crosscheck — on the replay of a log, the call
-        # that writes its cross-check file (measured current vs. estimated torque, from
-        # `states`, `extras` and `source.log`) goes here. Nothing is written yet.
-        pass
+        written += write_torque_check(arm, env, source.log, args)
     if args.out is not None:
         written += render_replay(arm, states, extras, args.out, args.times, args.size,
                                  args.video, env_label(spec))
@@ -166,6 +164,46 @@ def run(args: argparse.Namespace) -> int:
     for path in written:
         print(path)
     return 0
+
+
+def torque_check_dir(args: argparse.Namespace) -> Path | None:
+    """Where a log's torque cross-check goes: --out DIR, else beside --csv / --sto (None with
+    --view alone: the figures are printed)."""
+    if args.out is not None:
+        return args.out
+    for path in (args.csv, args.sto):
+        if path is not None:
+            return path.parent
+    return None
+
+
+def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
+    """The torque cross-check of a replayed log (host.crosscheck): <log stem>-torque.csv/.png/
+    .json — against the emulator's truth when the log names one (sim runs record it)."""
+    from host.crosscheck import crosscheck_log, read_truth, write_crosscheck
+    from host.errors import InputError
+
+    truth = None
+    name = log.metadata.get("emulator_truth")
+    if isinstance(name, str) and (log.path.parent / name).is_file():
+        truth = read_truth(log.path.parent / name, arm)
+    try:
+        check = crosscheck_log(arm, env, log, truth)
+    except InputError as err:  # e.g. a log without servo models: no check, say why
+        print(f"{PROG}: note: no torque cross-check: {err}", file=sys.stderr)
+        return []
+    figures = "; ".join(
+        f"{j}: servo {check.rms_servo_pct[j]:.1f} %" + (
+            f", emulator truth {check.rms_true_pct[j]:.1f} %" if check.rms_true_pct else "")
+        for j in check.joints)
+    print(f"torque cross-check (RMS of ID torque minus the other, % of peak): {figures}",
+          file=sys.stderr)
+    out = torque_check_dir(args)
+    if out is None:
+        return []
+    paths = write_crosscheck(check, out, stem=f"{log.path.stem}-torque",
+                             title=f"{log.path.name}: torque cross-check")
+    return [paths["png"], paths["csv"], paths["json"]]
 
 
 def _write_sto(path: Path, arm, states) -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from host.cli.common import HelpFormatter
 
@@ -42,6 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="sensor noise, as a multiple of the default (±1 tick position, "
                             "±1 velocity unit, ±2 current units, 1 sigma); 0 = exact "
                             "(default: 1)")
+    serve.add_argument("--truth", metavar="FILE",
+                       help="write the emulator's true state to FILE (CSV) while serving, one "
+                            "row per physics step: t_host (time.monotonic of the host), t_sim, "
+                            "then per joint q, qd, qdd, tau_motor, tau_arm (the arm's inverse "
+                            "dynamics of the true motion); SI units")
     faults = serve.add_argument_group("faults")
     faults.add_argument("--drop", metavar="P", type=float, default=0.0,
                         help="fraction of replies never sent (default: 0)")
@@ -86,5 +92,6 @@ def run(args: argparse.Namespace) -> int:
         arm=arm, env=load_environment(args.env), servos=servos,
         baud_bps=args.baud, link=args.link, seed=args.seed, noise_scale=max(0.0, args.noise),
         faults=faults, overload_ids=tuple(args.overload), hangup_after_s=args.hangup_after,
+        truth=Path(args.truth) if args.truth else None,
     )
     return serve_run(options)

@@ -79,6 +79,37 @@ def _view_inputs(metadata: dict):
     return load_arm(arm_path), envs, own
 
 
+class _Nothing:
+    def poll(self) -> list:
+        return []
+
+
+def _warm_up(surface, args) -> None:
+    """Two frames of the default arm before "ready": the estimator's compiled kernels load and
+    llvmpipe compiles its shaders at the first draw (≈ 0.1–0.5 s) — not on the run's first
+    samples."""
+    from host.live.overlay import LiveEstimate
+    from host.model import DEFAULT_ARM, load_arm, load_environment
+    from host.render.live_view import LiveView
+    from host.render.scene import Scene
+
+    arm = load_arm(DEFAULT_ARM)
+    estimate = LiveEstimate(arm, {"B": load_environment("B")}, 200.0, np.full(arm.dof, np.nan))
+    mid = 0.5 * (np.asarray(arm.lower) + np.asarray(arm.upper))
+    for k in range(3):
+        estimate.feed({"t": 0.005 * k, "q": mid.tolist(), "qd": [0.0] * arm.dof,
+                       "cur": [0.0] * arm.dof, "cmd_q": mid.tolist(), "phase": "start"})
+    if args.target == "offscreen":
+        scene, screen, present = surface.scene, surface.screen, surface.present
+    else:
+        from host.render.window import _Screen
+
+        scene, screen, present = Scene(surface.ctx), _Screen(surface), surface.swap_buffers
+    view = LiveView(scene, screen, present, arm, estimate, _Nothing(), 0.0, "B", args.hud, 0)
+    for _ in range(2):
+        view.step()
+
+
 def main(argv=None) -> int:
     from host.live.overlay import LiveEstimate, LogFollower, torque_per_unit
 
@@ -97,6 +128,7 @@ def main(argv=None) -> int:
             from host.render.window import open_window
 
             surface = open_window(args.size, title="myoarm live — connecting…")
+        _warm_up(surface, args)
     except Exception as err:  # noqa: BLE001 - the parent shows the one line
         _say(f"error: {' '.join(str(err).split())}")
         return 2

@@ -97,18 +97,18 @@ class LogFollower:
 
 
 def torque_per_unit(metadata: dict) -> np.ndarray:
-    """N·m per logged `cur` unit per joint, from the log's servo models: torque per amp for
-    servos that measure current, stall torque for those logging load (a fraction of stall)."""
-    from host.bus.profiles import load_profile
+    """N·m per logged `cur` unit per joint from the log's servo models (host.crosscheck:
+    torque per amp, or stall torque for servos logging load); NaN without servo models."""
+    from host.bus.profiles import load_profile, torque_factors
 
-    servos = metadata.get("servos", {}).get("servos", [])
-    out = []
-    for info in servos:
-        motor = load_profile(info["model_name"]).motor
-        out.append(motor.torque_per_amp if motor.has_current_sensor else motor.stall_torque)
-    if len(out) != len(metadata.get("joints", [])):
-        return np.full(len(metadata.get("joints", [])), np.nan)  # no servo info: no check
-    return np.array(out)
+    joints = metadata.get("joints", [])
+    try:
+        models = [s["model_name"] for s in metadata["servos"]["servos"]]
+    except (KeyError, TypeError):
+        return np.full(len(joints), np.nan)  # no servo info: no cross-check
+    if len(models) != len(joints):
+        return np.full(len(joints), np.nan)
+    return torque_factors([load_profile(m) for m in models])
 
 
 @dataclass(frozen=True)

@@ -62,6 +62,12 @@ class LiveOutcome:
     hardware: Hardware
 
 
+def truth_path(log: Path) -> Path:
+    """The emulator's truth file of a sim run: <log stem>.truth.csv beside the log."""
+    log = Path(log)
+    return log.with_name(f"{log.stem}.truth.csv")
+
+
 def cycle_bytes(dof: int) -> int:
     """Wire bytes of one cycle: sync write of dof goals (4 B), sync read request, dof replies
     of present current + velocity + position (10 B)."""
@@ -148,7 +154,12 @@ def run_session(request: LiveRequest, out: TextIO, *, on_start=None, on_cycle=No
     _check_limits(hardware, motion)
     require_feasible(arm, env, motion, profiles, rate_hz=request.rate_hz)
     url = "sim" if request.sim else (request.port or hardware.port)
-    sim_args = _sim_serve_args(hardware, request.env, request.arm, request.sim_args)
+    extra = tuple(request.sim_args)
+    truth = None
+    if request.sim and "--truth" not in extra:  # the emulator's true state, beside the log
+        truth = truth_path(request.log)
+        extra += ("--truth", str(truth.resolve()))
+    sim_args = _sim_serve_args(hardware, request.env, request.arm, extra)
     with open_bus(url, baud, sim_args=sim_args) as bus:
         servos = ArmServos(bus, hardware)
         report = servos.connect()
@@ -157,8 +168,10 @@ def run_session(request: LiveRequest, out: TextIO, *, on_start=None, on_cycle=No
         print(f"{bus.kind} bus {bus.path} at {baud} bit/s: "
               + ", ".join(f"{j.joint} = ID {j.servo_id} {j.model}" for j in hardware.joints),
               file=out, flush=True)
-        log = LogWriter(request.log, _metadata(arm, env, motion, hardware, report, request,
-                                                baud))
+        meta = _metadata(arm, env, motion, hardware, report, request, baud)
+        if truth is not None:
+            meta["emulator_truth"] = truth.name  # in the log's folder
+        log = LogWriter(request.log, meta)
         if on_start is not None:
             try:
                 on_start(LiveStart(arm, env, motion, hardware,

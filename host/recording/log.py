@@ -13,7 +13,9 @@ Format — UTF-8 text, one JSON object per line, each line ended by "\\n":
    (each with the config's ``path`` and its full TOML text ``toml``), ``environment``,
    ``servos`` (IDs, models, firmware), ``baud``, ``rate_hz``, ``start_utc`` (ISO 8601) and
    ``start_monotonic`` (the host monotonic clock at t = 0, s; the writer's creation time when
-   absent), ``software`` (filled in from
+   absent), ``emulator_truth`` (sim runs: the file name, in the log's folder, of the
+   emulator's true state — sim/truth.py — that the torque cross-check compares with),
+   ``software`` (filled in from
    `software_version` when absent), optionally ``cur_units`` (per joint "A" or "fraction of
    stall").
 2. One cycle record per line, e.g.::
