@@ -146,7 +146,7 @@ def test_a_pty_hangup_stops_the_run_and_keeps_the_log(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signals_turn_the_torque_off(tmp_path, sig):
     with SimProcess(["--noise", "0", "--seed", "4"]) as sim:
-        cmd = [sys.executable, "-m", "host.cli.main", "live", "--port", sim.port,
+        cmd = [sys.executable, "-m", "host.cli.main", "live", "--no-view", "--port", sim.port,
                "--duration", "10", "--log", str(tmp_path / "sig.jsonl")]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
@@ -195,7 +195,7 @@ def test_refusals_before_anything_moves(tmp_path):
 def test_model_mismatch_names_both_models(tmp_path):
     with SimProcess(["--servos", "1:XL430-W250,2:XM430-W350", "--noise", "0"]) as sim:
         proc = subprocess.run(
-            [sys.executable, "-m", "host.cli.main", "live", "--port", sim.port,
+            [sys.executable, "-m", "host.cli.main", "live", "--no-view", "--port", sim.port,
              "--log", str(tmp_path / "m.jsonl")],
             capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     assert proc.returncode == 2, proc.stderr

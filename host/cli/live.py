@@ -112,8 +112,10 @@ def run(args: argparse.Namespace) -> int:
                                         exit_at_end=args.exit_at_end,
                                         screenshot=args.screenshot)
         except ViewError as err:
-            print(f"{PROG}: error: {err}; or run without a window: myoarm live --no-view",
-                  file=sys.stderr)
+            text = str(err)
+            if "--no-view" not in text:
+                text += "; without a window: myoarm live --no-view"
+            print(f"{PROG}: error: {text}", file=sys.stderr)
             return 2
         print(f"view: {stats.frames} frames at {_num(stats.frame_hz, 'fps')}, sample-to-frame "
               f"latency median {_num(stats.latency_ms_median, 'ms')}, p99 "

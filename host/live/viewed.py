@@ -31,6 +31,10 @@ LP_THREADS = 1
 END_TIMEOUT_S = 30.0  # after the run: the view shows the last cycles, then exits
 
 
+NO_DISPLAY = ("no display for the live window (DISPLAY is unset): run without one, "
+              "'myoarm live --no-view', or under a virtual X server, 'xvfb-run -a myoarm live'")
+
+
 class ViewError(RuntimeError):
     """The live view could not start (no display, no OpenGL): one line, before anything moves."""
 
@@ -111,6 +115,8 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
     `screenshot`: the view's last frame as PNG."""
     if request.log.exists():
         raise InputError(f"{request.log}: a log is already there (not overwriting it)")
+    if target == "window" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ViewError(NO_DISPLAY)
     with tempfile.TemporaryDirectory(prefix="myoarm-view-") as tmp:
         stats_path = Path(tmp) / "view.json"
         proc = start_view(request.log, target=target, size=size, hud=hud,
