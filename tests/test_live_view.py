@@ -90,7 +90,7 @@ def test_live_estimate_agrees_with_the_replay(offscreen_run):
     t, tau, act, q = [], [], [], []
     for rec in records:
         live.feed(rec)
-        s = live.latest("B").states
+        s = live.latest().states
         if rec["phase"] == "motion" and s is not None:
             t.append(rec["t"])
             tau.append(s.tau)

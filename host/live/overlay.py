@@ -6,9 +6,9 @@ new cycle to `LiveEstimate.feed`, once per frame. Per sample:
 
 - the causal Kalman estimator (host.recording.filters.CausalEstimator) turns the measured angle
   and the servos' Present Velocity into θ, θ̇, θ̈ (a missing angle only predicts);
-- one StreamingEstimator per environment (A, B, C, or the run's own) turns them into muscle
-  states — all of them every sample, so switching environment shows a settled estimate at once
-  (the motion does not change, the estimate does);
+- a StreamingEstimator in the shown environment (A, B, C, or the run's own) turns them into
+  muscle states; switching environment switches the estimator from the next sample on (the
+  motion does not change, the estimate does);
 - the torque cross-check: the servos' torque (current × torque-per-amp, or load × stall torque)
   against the inverse-dynamics torque of the estimated motion in the shown environment, as a
   running RMS over the last CHECK_WINDOW_S. The ID torque lags the current by the filter's
@@ -161,7 +161,12 @@ class RunningRms:
 
 
 class LiveEstimate:
-    """The live estimator of one run: feed it cycle records, read `latest(env)`."""
+    """The live estimator of one run: feed it cycle records, read `latest()`.
+
+    One environment is estimated at a time (`active`, the first of `environments` to begin
+    with); `switch(name)` moves to another: its estimator starts from the next sample (its
+    first sample needs no history: the fiber lengths start from the passive equilibrium).
+    """
 
     def __init__(self, arm, environments: dict, rate_hz: float,
                  torque_per_unit, options: EstimatorOptions | None = None) -> None:
@@ -182,6 +187,17 @@ class LiveEstimate:
         self.skipped = 0  # samples the estimator could not take (see the module docstring)
         self.phase = ""
         self._lower, self._upper = np.asarray(arm.lower, float), np.asarray(arm.upper, float)
+        self.active = self.names[0]
+
+    def switch(self, name: str) -> None:
+        """Estimate in environment `name` from the next sample on."""
+        if name not in self._estimators:
+            raise KeyError(f"no environment {name!r}; known: {', '.join(self.names)}")
+        if name != self.active:
+            self._estimators[name].reset()
+            self._latest[name] = None
+            self.checks[name] = RunningRms(self.arm.dof)
+            self.active = name
 
     def feed(self, record: dict) -> None:
         """One cycle record of the live loop (host.live.loop: t, q, qd, cur, cmd_q, phase)."""
@@ -203,22 +219,23 @@ class LiveEstimate:
         theta = np.clip(theta, self._lower, self._upper)
         self.q = theta
         servo_tau = np.asarray(record["cur"], dtype=float) * self._torque_per_unit
-        for name, est in self._estimators.items():
-            try:
-                state = est.step(t, theta, thetad, thetadd)
-            except InputError:  # a sample the estimator refuses: no state from it
-                self.skipped += 1
-                est.reset()
-                continue
-            self._latest[name] = state
-            self.checks[name].add(t, state.tau, servo_tau)
+        name = self.active
+        est = self._estimators[name]
+        try:
+            state = est.step(t, theta, thetad, thetadd)
+        except InputError:  # a sample the estimator refuses: no state from it
+            self.skipped += 1
+            est.reset()
+            return
+        self._latest[name] = state
+        self.checks[name].add(t, state.tau, servo_tau)
 
-    def latest(self, env: str) -> LiveSample:
-        return LiveSample(self.t, self.q, self.cmd_q, self._latest[env])
+    def latest(self) -> LiveSample:
+        return LiveSample(self.t, self.q, self.cmd_q, self._latest[self.active])
 
-    def hud_notes(self, env: str) -> tuple[str, ...]:
+    def hud_notes(self) -> tuple[str, ...]:
         """HUD lines: the torque cross-check and the estimator's lag."""
-        pct = self.checks[env].percent_of_peak
+        pct = self.checks[self.active].percent_of_peak
         text = "  ".join(f"{j} {p:.0f} %" if np.isfinite(p) else f"{j} —"
                          for j, p in zip(self.arm.joint_names, pct, strict=True))
         return (f"servo vs ID torque, RMS of peak ({CHECK_WINDOW_S:g} s): {text}",

@@ -169,8 +169,23 @@ def path_lengths(points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(points, axis=-2), axis=-1).sum(-1)
 
 
+_BOUNDS: dict[tuple[int, int], tuple[Arm, np.ndarray]] = {}
+
+
 def motion_bounds(arm: Arm, steps: int = 9) -> np.ndarray:
-    """World box (2, 3) of every joint over a grid of the joints' ranges, widened by radii."""
+    """World box (2, 3) of every joint over a grid of the joints' ranges, widened by radii
+    (cached per arm: the live view asks every frame)."""
+    hit = _BOUNDS.get((id(arm), steps))
+    if hit is not None and hit[0] is arm:
+        return hit[1].copy()
+    box = _motion_bounds(arm, steps)
+    if len(_BOUNDS) > 64:
+        _BOUNDS.clear()
+    _BOUNDS[(id(arm), steps)] = (arm, box)
+    return box.copy()
+
+
+def _motion_bounds(arm: Arm, steps: int) -> np.ndarray:
     grids = np.meshgrid(*[np.linspace(lo, hi, steps) for lo, hi in zip(arm.lower, arm.upper,
                                                                        strict=True)])
     q = np.stack([g.ravel() for g in grids], axis=-1)

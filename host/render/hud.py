@@ -134,17 +134,34 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
                      text=text, size=(width, y + MARGIN))
 
 
-@functools.lru_cache(maxsize=4096)
-def _line_image(text: str, size: int) -> np.ndarray:
-    """One line of text as (h, w, 4) uint8 RGBA, cached: a live HUD changes a few numbers a
-    frame, and PIL's text rendering costs ≈ 0.3 ms a line."""
+@functools.lru_cache(maxsize=1024)
+def _glyph(ch: str, size: int) -> tuple[np.ndarray, float]:
+    """One character as (h, w, 4) uint8 RGBA on the line's full height, and its advance (px)."""
     from PIL import Image, ImageDraw
 
     font = _font(size)
-    left, top, right, bottom = font.getbbox(text)
-    image = Image.new("RGBA", (max(1, right), max(1, bottom)), (0, 0, 0, 0))
-    ImageDraw.Draw(image).text((0, 0), text, fill=TEXT_COLOUR, font=font)
+    ascent, descent = font.getmetrics()
+    right = max(1, font.getbbox(ch)[2]) if ch.strip() else 1
+    image = Image.new("RGBA", (right, ascent + descent), (0, 0, 0, 0))
+    ImageDraw.Draw(image).text((0, 0), ch, fill=TEXT_COLOUR, font=font)
     out = np.asarray(image)
+    out.setflags(write=False)
+    return out, float(font.getlength(ch))
+
+
+@functools.lru_cache(maxsize=4096)
+def _line_image(text: str, size: int) -> np.ndarray:
+    """One line of text as (h, w, 4) uint8 RGBA, composed from cached glyphs (no kerning): a
+    live HUD changes a few numbers every frame, and PIL draws a line in ≈ 0.3–0.7 ms."""
+    glyphs = [_glyph(ch, size) for ch in text]
+    xs = np.floor(np.concatenate([[0.0], np.cumsum([g[1] for g in glyphs])])).astype(int)
+    height = glyphs[0][0].shape[0] if glyphs else 1
+    width = max([int(x) + g[0].shape[1] for x, g in zip(xs, glyphs, strict=False)] + [1])
+    out = np.zeros((height, width, 4), dtype=np.uint8)
+    for x, (img, _) in zip(xs, glyphs, strict=False):
+        if img.shape[1] > 1 or img.any():
+            region = out[:, x:x + img.shape[1]]
+            np.maximum(region, img, out=region)
     out.setflags(write=False)
     return out
 

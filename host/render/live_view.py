@@ -36,7 +36,7 @@ class LiveView:
         self.scene, self.screen, self._present, self._read = scene, screen, present, read
         self.arm, self.estimate, self.feed = arm, estimate, feed
         self.origin = float(origin)
-        self.env = env
+        estimate.switch(env)
         self.hud = hud
         self.ghost = True
         self.paused = False
@@ -50,6 +50,14 @@ class LiveView:
         self._shown = None  # the instances of the newest drawn frame
         self.camera = self.default_camera()
 
+    @property
+    def env(self) -> str:
+        return self.estimate.active
+
+    @env.setter
+    def env(self, name: str) -> None:
+        self.estimate.switch(name)
+
     def default_camera(self) -> Camera:
         from host.render.geometry import motion_bounds
 
@@ -58,7 +66,7 @@ class LiveView:
 
     def instances(self):
         """FrameInstances of the newest estimate in the shown environment (ghost merged)."""
-        sample = self.estimate.latest(self.env)
+        sample = self.estimate.latest()
         nm = len(self.arm.muscles)
         s = sample.states
         q = sample.q if np.isfinite(sample.q).all() else sample.cmd_q
@@ -79,7 +87,7 @@ class LiveView:
         return HudState(t=state.t if np.isfinite(state.t) else 0.0, source="live", env=self.env,
                         muscle_names=state.muscle_names, activation=state.activation,
                         joint_names=state.joint_names, torque=state.torque,
-                        notes=self.estimate.hud_notes(self.env)
+                        notes=self.estimate.hud_notes()
                         + (("run finished — Q to close",) if self.finished else ()))
 
     def step(self) -> int:

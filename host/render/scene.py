@@ -63,37 +63,48 @@ void main() { f_colour = vec4(u_colour, 1.0); }
 """
 
 
-def cylinder_mesh(segments: int = 24) -> np.ndarray:
-    """Unit cylinder (radius 1, z from -0.5 to 0.5) with caps: (n, 6) position+normal rows."""
+def cylinder_mesh(segments: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Unit cylinder (radius 1, z from -0.5 to 0.5) with caps, indexed: (vertices (n, 6)
+    position+normal rows, triangle indices (k,) uint32), counter-clockwise seen from outside.
+    Indexed, each vertex is shaded once however many triangles share it (llvmpipe shades
+    vertices on the CPU)."""
     a = np.linspace(0.0, 2.0 * np.pi, segments + 1)
     c, s = np.cos(a), np.sin(a)
-    c0, c1, s0, s1 = c[:-1], c[1:], s[:-1], s[1:]
-    z0, z1 = np.full(segments, -0.5), np.full(segments, 0.5)
-    zero, one = np.zeros(segments), np.ones(segments)
+    zero, one = np.zeros_like(a), np.ones_like(a)
 
-    def v(x, y, z, nx, ny, nz):
-        return np.stack([x, y, z, nx, ny, nz], axis=-1)
+    def ring(z, nx, ny, nz):
+        return np.stack([c, s, np.full_like(a, z), nx, ny, nz], axis=-1)
 
-    side = np.stack([v(c0, s0, z0, c0, s0, zero), v(c1, s1, z0, c1, s1, zero),
-                     v(c1, s1, z1, c1, s1, zero), v(c0, s0, z0, c0, s0, zero),
-                     v(c1, s1, z1, c1, s1, zero), v(c0, s0, z1, c0, s0, zero)], axis=1)
-    top = np.stack([v(zero, zero, z1, zero, zero, one), v(c0, s0, z1, zero, zero, one),
-                    v(c1, s1, z1, zero, zero, one)], axis=1)
-    bottom = np.stack([v(zero, zero, z0, zero, zero, -one), v(c1, s1, z0, zero, zero, -one),
-                       v(c0, s0, z0, zero, zero, -one)], axis=1)
-    return np.concatenate([side, top, bottom], axis=1).reshape(-1, 6).astype(np.float32)
+    n = segments + 1
+    verts = np.concatenate([
+        ring(-0.5, c, s, zero), ring(0.5, c, s, zero),  # side: bottom, top rings
+        ring(0.5, zero, zero, one), ring(-0.5, zero, zero, -one),  # caps' rings
+        [[0, 0, 0.5, 0, 0, 1], [0, 0, -0.5, 0, 0, -1]],  # caps' centres
+    ])
+    j = np.arange(segments)
+    b0, b1, t0, t1 = j, j + 1, n + j, n + j + 1
+    side = np.stack([b0, b1, t1, b0, t1, t0], axis=-1).reshape(-1)
+    top_c, bottom_c = 4 * n, 4 * n + 1
+    top = np.stack([np.full(segments, top_c), 2 * n + j, 2 * n + j + 1], axis=-1).reshape(-1)
+    bottom = np.stack([np.full(segments, bottom_c), 3 * n + j + 1, 3 * n + j],
+                      axis=-1).reshape(-1)
+    return (verts.astype(np.float32),
+            np.concatenate([side, top, bottom]).astype(np.uint32))
 
 
-def sphere_mesh(stacks: int = 16, slices: int = 24) -> np.ndarray:
-    """Unit sphere as triangles: (n, 6) position+normal rows (the normal is the position)."""
+def sphere_mesh(stacks: int = 16, slices: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Unit sphere, indexed: (vertices (n, 6) position+normal rows — the normal is the
+    position —, triangle indices (k,) uint32)."""
     th = np.linspace(0.0, np.pi, stacks + 1)
     ph = np.linspace(0.0, 2.0 * np.pi, slices + 1)
     t, p = np.meshgrid(th, ph, indexing="ij")
-    pts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1)
-    a, b = pts[:-1, :-1], pts[1:, :-1]
-    c, d = pts[1:, 1:], pts[:-1, 1:]
-    tri = np.stack([a, b, c, a, c, d], axis=2).reshape(-1, 3)
-    return np.concatenate([tri, tri], axis=1).astype(np.float32)
+    pts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)],
+                   axis=-1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(stacks), np.arange(slices), indexing="ij")
+    w = slices + 1
+    a, b, c, d = i * w + j, (i + 1) * w + j, (i + 1) * w + j + 1, i * w + j + 1
+    tri = np.stack([a, b, c, a, c, d], axis=-1).reshape(-1)
+    return np.concatenate([pts, pts], axis=1).astype(np.float32), tri.astype(np.uint32)
 
 
 def grid_lines(half_extent: float, spacing: float = GRID_SPACING, z: float = 0.0) -> np.ndarray:
@@ -195,13 +206,14 @@ class Scene:
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self.line_program = ctx.program(vertex_shader=_LINE_VERTEX, fragment_shader=_LINE_FRAGMENT)
         self._kinds = {}
-        for kind, mesh in (("cylinders", cylinder_mesh()), ("spheres", sphere_mesh())):
+        for kind, (mesh, index) in (("cylinders", cylinder_mesh()), ("spheres", sphere_mesh())):
             vbo = ctx.buffer(mesh.tobytes())
+            ibo = ctx.buffer(index.tobytes())
             inst = ctx.buffer(reserve=64 * 80)
             vao = ctx.vertex_array(self.program, [
                 (vbo, "3f 3f", "in_pos", "in_normal"),
                 (inst, "16f 4f/i", "in_model", "in_colour"),
-            ])
+            ], index_buffer=ibo, index_element_size=4)
             self._kinds[kind] = (vao, inst)
         grid = grid_lines(grid_half_extent)
         self._grid_vbo = ctx.buffer(grid.tobytes())
