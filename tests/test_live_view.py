@@ -140,6 +140,35 @@ def test_replay_of_the_live_log_writes_the_torque_cross_check(offscreen_run, tmp
     assert (tmp_path / "live-torque.csv").read_text().startswith("t,")
 
 
+def test_switching_environment_changes_the_estimate_not_the_motion(offscreen_run):
+    _, _, tmp, _ = offscreen_run
+    follower = LogFollower(tmp / "live.jsonl")
+    records = [r for r in follower.poll() if r["phase"] == "motion"]
+    arm, envs, _ = _view_inputs(follower.metadata)
+    factors = torque_per_unit(follower.metadata)
+    switched = LiveEstimate(arm, envs, 200.0, factors)
+    switched.switch("B")
+    in_c = LiveEstimate(arm, envs, 200.0, factors)
+    in_c.switch("C")
+    in_b = LiveEstimate(arm, envs, 200.0, factors)
+    in_b.switch("B")
+    half = len(records) // 2
+    for k, rec in enumerate(records):
+        if k == half:
+            switched.switch("C")  # the key 3 in the window
+        for est in (switched, in_c, in_b):
+            est.feed(rec)
+    a, b = switched.latest(), in_c.latest()
+    np.testing.assert_array_equal(a.q, b.q)  # the motion is the measured one either way
+    np.testing.assert_allclose(a.states.tau, b.states.tau, rtol=1e-12)
+    # C carries a payload: the same measured motion needs another torque than in B
+    assert np.all(np.abs(b.states.tau - in_b.latest().states.tau) > 0.05)
+    np.testing.assert_allclose(a.states.activation, b.states.activation, atol=0.02)
+    assert switched.active == "C" and switched.hud_notes()[0].startswith("servo vs ID")
+    with pytest.raises(KeyError, match="known: A, B, C"):
+        switched.switch("D")
+
+
 def test_follower_keeps_partial_lines_and_sees_the_end(tmp_path):
     path = tmp_path / "run.jsonl"
     follower = LogFollower(path)
