@@ -23,7 +23,8 @@ DESCRIPTION = ("sample-to-frame latency (median, p99) and frame rate of the live
 EPILOG = """\
 JSON keys (last line of stdout): latency_ms_median, latency_ms_p99, frame_hz, frames, samples,
 view ("window" or "offscreen"), size, target_latency_ms (2 frames at 60 fps), latency_ratio_p99
-(p99 / target), bus_overruns, bus_overrun_causes, bus_cycles, targets, pass, all_pass."""
+(p99 / target), bus_overruns, bus_overrun_causes, bus_cycles, stopped_by, targets, pass,
+all_pass."""
 
 TARGET_FPS = 60.0
 TARGETS = {"latency_ms_p99": 2 * 1000.0 / TARGET_FPS}

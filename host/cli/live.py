@@ -37,8 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
         epilog=(
             "Exit status: 0 completed; 1 stopped by a hardware error or a lost port (the log "
-            "is kept); 2 bad input (configuration, an infeasible motion, a missing port); "
-            "130 interrupted."
+            "is kept); 2 bad input (configuration, an infeasible motion, a missing port, no "
+            "display for the window); 130 interrupted (Ctrl-C, SIGTERM, or the window closed "
+            "before the end)."
         ),
     )
     parser.add_argument("--hardware", metavar="FILE",
@@ -122,6 +123,6 @@ def run(args: argparse.Namespace) -> int:
               f"{_num(stats.latency_ms_p99, 'ms')}", flush=True)
     if outcome.result.stopped_by == "completed":
         return 0
-    if outcome.result.stopped_by.startswith(("SIGINT", "SIGTERM")):
+    if outcome.result.stopped_by.startswith(("SIGINT", "SIGTERM", "window closed")):
         return EXIT_INTERRUPTED
     return EXIT_RUN_FAILED

@@ -147,8 +147,6 @@ def run(args: argparse.Namespace) -> int:
     env = load_environment(spec)
     states, extras = replay(arm, env, source)
     written = []
-    if source.log is not None:
-        written += write_torque_check(arm, env, source.log, args)
     if args.out is not None:
         written += render_replay(arm, states, extras, args.out, args.times, args.size,
                                  args.video, env_label(spec))
@@ -157,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
 
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         written.append(write_estimate_csv(args.csv, arm, states))
+    if source.log is not None:  # after the outputs that can fail (rendering needs OpenGL)
+        written += write_torque_check(arm, env, source.log, args)
     if args.view:
         return view_replay(arm, source, spec, args.size or DEFAULT_SIZE, states, args.sto)
     if args.sto is not None:

@@ -49,8 +49,7 @@ def run_demo(out_dir: Path, out: TextIO, *, env: str = "B", window: bool | None 
     """Run the demo; window None = a window when there is a display."""
     from host.live.session import LiveRequest, run_session
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = Path(out_dir)  # created with the log, once the run has passed its checks
     request = LiveRequest(env=env, rate_hz=rate_hz, log=demo_log_path(out_dir))
     windowed = has_display() if window is None else window
     if windowed:
