@@ -297,3 +297,15 @@ def test_demo_without_a_display_writes_video_sheet_and_log(tmp_path):
     assert image.shape[0] > 600 and image.shape[1] > 1200 and _foreground(image) > 0.2
     summary = json.dumps(read_log(log).summary)
     assert '"stopped_by": "completed"' in summary
+
+
+def test_demo_refused_in_c_leaves_nothing(tmp_path):
+    """The servo-demo motion is beyond an XM430-W350 with env C's payload: refused before the
+    emulator starts, one line, no output folder."""
+    done = subprocess.run([sys.executable, "-m", "host.cli.main", "demo", "--out",
+                           tmp_path / "demo", "--env", "C", "--no-window"], env=_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "J1" in lines[0] and "N·m" in lines[0], done.stderr
+    assert not (tmp_path / "demo").exists()

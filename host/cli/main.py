@@ -56,10 +56,12 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from host.bus.servos import LimitError
     from host.errors import InputError
     from host.model import ConfigError
+    from sim.process import SimProcessError
 
     # BusError: PortError (no port, permission, hang-up), ModelMismatch, a servo that never
-    # answers; LimitError: a command outside a joint's limits.
-    return (ConfigError, InputError, OSError, BusError, LimitError)
+    # answers; LimitError: a command outside a joint's limits; SimProcessError: the emulator
+    # child refused its arguments (it says why).
+    return (ConfigError, InputError, OSError, BusError, LimitError, SimProcessError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

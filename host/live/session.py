@@ -158,6 +158,7 @@ def run_session(request: LiveRequest, out: TextIO, *, on_start=None, on_cycle=No
     truth = None
     if request.sim and "--truth" not in extra:  # the emulator's true state, beside the log
         truth = truth_path(request.log)
+        truth.parent.mkdir(parents=True, exist_ok=True)  # every check before this has passed
         extra += ("--truth", str(truth.resolve()))
     sim_args = _sim_serve_args(hardware, request.env, request.arm, extra)
     with open_bus(url, baud, sim_args=sim_args) as bus:
