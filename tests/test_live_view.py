@@ -304,6 +304,16 @@ def test_demo_without_a_display_writes_video_sheet_and_log(tmp_path):
     assert '"stopped_by": "completed"' in summary
 
 
+def test_demo_with_a_display_shows_the_window_and_ends_by_itself(display, tmp_path):  # noqa: F811
+    done = subprocess.run([sys.executable, "-m", "host.cli.main", "demo", "--out",
+                           tmp_path / "demo", "--size", "320x240"], env=_env(DISPLAY=display),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "video:" not in done.stdout  # the window showed it: no offscreen replay
+    log = Path(next(line[5:] for line in done.stdout.splitlines() if line.startswith("log: ")))
+    assert log.parent == tmp_path / "demo" and read_log(log).summary["stopped_by"] == "completed"
+
+
 def test_demo_refused_in_c_leaves_nothing(tmp_path):
     """The servo-demo motion is beyond an XM430-W350 with env C's payload: refused before the
     emulator starts, one line, no output folder."""

@@ -3,9 +3,9 @@
 The simulated arm (the emulator in a child process, through the same code as real servos) plays
 the servo-demo motion in environment B — gravity; the estimate assumes the same environment as
 the arm's physics unless the viewer switches it. With a display the live window shows the
-estimated muscles while the arm moves; without one (CI, ssh) the run is logged and then
-replayed offscreen into OUT/demo.mp4 and a contact sheet OUT/demo-sheet.png. The log goes
-into OUT too; every path is printed.
+estimated muscles while the arm moves and closes LINGER_S after the run (or when closed);
+without one (CI, ssh) the run is logged and then replayed offscreen into OUT/demo.mp4 and a
+contact sheet OUT/demo-sheet.png. The log goes into OUT too; every path is printed.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from typing import TextIO
 
 import numpy as np
 
+LINGER_S = 3.0  # the window shows the final state this long, then the demo ends by itself
 VIDEO_FPS = 30.0
 VIDEO_SIZE = (1280, 720)
 SHEET_ROWS, SHEET_COLS = 3, 4
@@ -55,7 +56,8 @@ def run_demo(out_dir: Path, out: TextIO, *, env: str = "B", window: bool | None 
     if windowed:
         from host.live.viewed import run_viewed
 
-        outcome, _ = run_viewed(request, out, size=size)
+        outcome, _ = run_viewed(request, out, size=size, exit_at_end=True,
+                                linger_s=LINGER_S)
         return DemoResult(log=outcome.log, windowed=True,
                           stopped_by=outcome.result.stopped_by)
     outcome = run_session(request, out)

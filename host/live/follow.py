@@ -1,7 +1,8 @@
 """The live view's own process: follow a live log as it is written and show the estimate.
 
     python -m host.live.follow LOG [--target window|offscreen] [--size WxH] [--no-hud]
-                                   [--exit-at-end] [--stats FILE] [--screenshot FILE]
+                                   [--exit-at-end [--linger S]] [--stats FILE]
+                                   [--screenshot FILE]
 
 Why a process of its own: the renderer (llvmpipe here) holds the interpreter for milliseconds
 at a time, and a bus loop sharing its GIL would miss deadlines. As a separate process it only
@@ -43,6 +44,8 @@ def _parse(argv):
     p.add_argument("--size", type=parse_size, default=(1280, 720))
     p.add_argument("--no-hud", dest="hud", action="store_false")
     p.add_argument("--exit-at-end", action="store_true")
+    p.add_argument("--linger", type=float, default=0.0,
+                   help="with --exit-at-end: seconds the final state stays on screen")
     p.add_argument("--stats", type=Path)
     p.add_argument("--screenshot", type=Path)
     p.add_argument("--max-fps", type=float, default=60.0)
@@ -169,11 +172,16 @@ def main(argv=None) -> int:
 
             viewer = LiveWindowViewer(surface, arm, estimate, follower, origin, own, args.hud)
             view, step = viewer.view, viewer.step
+        ended_at = None
         while not closing():
             step()
-            if follower.ended or os.getppid() != parent:
+            if os.getppid() != parent:
+                break
+            if follower.ended:
                 view.finished = True
-                if args.exit_at_end or offscreen or os.getppid() != parent:
+                ended_at = time.monotonic() if ended_at is None else ended_at
+                if (args.exit_at_end or offscreen) and \
+                        time.monotonic() - ended_at >= args.linger:
                     break
         return 0
     finally:

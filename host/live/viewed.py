@@ -65,12 +65,13 @@ def environments(run_env: str) -> tuple[dict, str]:
 
 def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (1280, 720),
                hud: bool = True, exit_at_end: bool = False, stats: Path | None = None,
-               max_fps: float = 60.0, screenshot: Path | None = None) -> subprocess.Popen:
+               max_fps: float = 60.0, screenshot: Path | None = None,
+               linger_s: float = 0.0) -> subprocess.Popen:
     """Start the view process on `log` (which must not exist yet) and wait for "ready"."""
     cmd = [sys.executable, "-m", "host.live.follow", str(log), "--target", target,
            "--size", f"{size[0]}x{size[1]}", "--max-fps", f"{max_fps:g}"]
     cmd += [] if hud else ["--no-hud"]
-    cmd += ["--exit-at-end"] if exit_at_end else []
+    cmd += ["--exit-at-end", "--linger", f"{linger_s:g}"] if exit_at_end else []
     cmd += ["--stats", str(stats)] if stats is not None else []
     cmd += ["--screenshot", str(screenshot)] if screenshot is not None else []
     env = dict(os.environ)
@@ -110,7 +111,8 @@ def _end(proc: subprocess.Popen, wait_s: float = 5.0) -> None:
 def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
                size: tuple[int, int] = (1280, 720), hud: bool = True,
                exit_at_end: bool = False, max_fps: float = 60.0,
-               screenshot: Path | None = None) -> tuple[LiveOutcome, ViewStats]:
+               screenshot: Path | None = None,
+               linger_s: float = 0.0) -> tuple[LiveOutcome, ViewStats]:
     """Run `request` with the live view (ViewError when it cannot start: nothing moved);
     `screenshot`: the view's last frame as PNG."""
     if request.log.exists():
@@ -121,7 +123,7 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
         stats_path = Path(tmp) / "view.json"
         proc = start_view(request.log, target=target, size=size, hud=hud,
                           exit_at_end=exit_at_end or target == "offscreen", stats=stats_path,
-                          max_fps=max_fps, screenshot=screenshot)
+                          max_fps=max_fps, screenshot=screenshot, linger_s=linger_s)
         stop = StopRequest()
         count = [0]
 
@@ -133,7 +135,7 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
         try:
             outcome = run_session(request, out, on_cycle=watch_view, stop=stop)
             if exit_at_end or target == "offscreen":
-                proc.wait(END_TIMEOUT_S)
+                proc.wait(END_TIMEOUT_S + linger_s)
             else:
                 print("the run has ended; close the window to exit", file=out, flush=True)
                 proc.wait()
