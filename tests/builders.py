@@ -3,6 +3,7 @@
 import math
 
 from host.model.arm import Arm, Joint, Link
+from sim.interface import MotorCommand
 
 THESIS_LINK = (0.2, 0.03, 0.5)  # length m, radius m, mass kg (SPEC §8)
 
@@ -16,3 +17,15 @@ def thesis_arm() -> Arm:
         Joint("J2", lower=0.0, upper=rad(140)),
     )
     return Arm("thesis", joints, tuple(Link(f"L{i}", *THESIS_LINK) for i in range(3)), ())
+
+
+def motor_command(**kw) -> MotorCommand:
+    """A MotorCommand with the XM430's factory settings in position mode, overridden by kw."""
+    base = dict(torque_enabled=True, operating_mode=3, drive_mode=0, goal_position=2048,
+                goal_velocity=0, goal_current=0, goal_pwm=885, position_p=800, position_i=0,
+                position_d=0, velocity_p=100, velocity_i=1920, feedforward_1st=0,
+                feedforward_2nd=0, profile_velocity=0, profile_acceleration=0, pwm_limit=885,
+                current_limit=1193, velocity_limit=200, min_position=0, max_position=4095,
+                homing_offset=0)
+    base.update(kw)
+    return MotorCommand(**base)

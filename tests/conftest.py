@@ -15,6 +15,19 @@ RENDER_SIZE = (320, 240)  # small frames keep the EGL tests fast (test_render's 
 
 
 @pytest.fixture(scope="module")
+def gl():
+    """An OpenGL context can be made (EGL); skipped only where none exists and CI is unset."""
+    from host.render.offscreen import RenderError, create_context
+
+    try:
+        create_context().release()
+    except RenderError as exc:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip(f"no OpenGL context (CI unset): {exc}")
+
+
+@pytest.fixture(scope="module")
 def renderer():
     """An offscreen EGL renderer; skipped only where no OpenGL exists and CI is unset."""
     from host.render.offscreen import OffscreenRenderer, RenderError

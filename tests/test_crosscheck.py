@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from builders import motor_command
 
 from host.bus.profiles import load_profile
 from host.crosscheck import (
@@ -30,7 +31,6 @@ from host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_session
 from host.model import DEFAULT_ARM, load_arm, load_environment, load_motion
 from host.recording.log import LogWriter
 from host.recording.reader import read_log
-from sim.interface import MotorCommand
 from sim.plant import Plant
 from sim.process import SimProcess
 from sim.truth import TruthRecorder, truth_columns
@@ -114,15 +114,7 @@ def test_read_truth_names_the_file_and_the_bad_column(tmp_path):
     assert len(read_truth(cut, ARM).t_host) == 4
 
 
-def command(**kw) -> MotorCommand:
-    base = dict(torque_enabled=True, operating_mode=3, drive_mode=0, goal_position=2048,
-                goal_velocity=0, goal_current=0, goal_pwm=885, position_p=800, position_i=0,
-                position_d=0, velocity_p=100, velocity_i=1920, feedforward_1st=0,
-                feedforward_2nd=0, profile_velocity=0, profile_acceleration=0, pwm_limit=885,
-                current_limit=1193, velocity_limit=200, min_position=0, max_position=4095,
-                homing_offset=0)
-    base.update(kw)
-    return MotorCommand(**base)
+command = motor_command
 
 
 def test_truth_rows_are_the_inverse_dynamics_of_the_true_motion(tmp_path):

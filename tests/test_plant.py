@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from builders import motor_command
 
 from host.bus.profile import Item, MotorFigures, Profile
 from host.model.load import DEFAULT_ARM, load_arm, load_environment
-from sim.interface import MotorCommand
 from sim.motor import ACC_UNIT_TICKS, TICKS_PER_RAD, VEL_UNIT, VEL_UNIT_TICKS
 from sim.plant import Plant, SensorNoise
 
@@ -45,15 +45,7 @@ def profile(model: str) -> Profile:
     return Profile(model, number, 48, (1, 3, 4, 16), {1: 57600}, True, motor, items)
 
 
-def command(**kw) -> MotorCommand:
-    base = dict(torque_enabled=True, operating_mode=3, drive_mode=0, goal_position=2048,
-                goal_velocity=0, goal_current=0, goal_pwm=885, position_p=800, position_i=0,
-                position_d=0, velocity_p=100, velocity_i=1920, feedforward_1st=0,
-                feedforward_2nd=0, profile_velocity=0, profile_acceleration=0, pwm_limit=885,
-                current_limit=1193, velocity_limit=200, min_position=0, max_position=4095,
-                homing_offset=0)
-    base.update(kw)
-    return MotorCommand(**base)
+command = motor_command
 
 
 ARM = load_arm(DEFAULT_ARM)

@@ -7,7 +7,6 @@ be created and CI is unset.
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
@@ -19,19 +18,13 @@ from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, 
 from host.recording.log import LogWriter, read_log
 from host.render import grid
 from host.render.frames import frame_instances, frames_from_log, frames_from_motion, nearest
-from host.render.offscreen import RenderError, create_context
 
 SIZE = (160, 120)
 
 
 @pytest.fixture(scope="module", autouse=True)
-def gl():
-    try:
-        create_context().release()
-    except RenderError as exc:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"no OpenGL context (CI unset): {exc}")
+def _needs_gl(gl):
+    """Every test here renders (the gl fixture of conftest.py)."""
 
 
 @pytest.fixture(scope="module")

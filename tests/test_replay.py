@@ -17,8 +17,6 @@ Tolerances (measured on these inputs, noise-free errors are ~100× smaller):
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 from PIL import Image
@@ -268,18 +266,6 @@ def test_replay_mot_sto_alone(files, tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------ rendering
-
-
-@pytest.fixture(scope="module")
-def gl():
-    from host.render.offscreen import RenderError, create_context
-
-    try:
-        create_context().release()
-    except RenderError as exc:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"no OpenGL context (CI unset): {exc}")
 
 
 def test_replay_out_renders_frames(gl, files, tmp_path, capsys):

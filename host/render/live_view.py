@@ -22,7 +22,7 @@ import numpy as np
 from host.render.frames import Frames, frame_instances
 from host.render.hud import HudState
 from host.render.scene import Camera
-from host.render.window import Viewer, _Screen
+from host.render.window import Viewer, _Screen, environment_keys
 
 MAX_FPS = 60.0
 
@@ -189,8 +189,7 @@ class LiveWindowViewer(Viewer):
         keys = self.window.keys
         if action != keys.ACTION_PRESS:
             return
-        env_keys = {keys.NUMBER_1: "A", keys.NUMBER_2: "B", keys.NUMBER_3: "C",
-                    keys.A: "A", keys.B: "B", keys.C: "C"}
+        env_keys = environment_keys(keys)
         v = self.view
         if key in (keys.ESCAPE, keys.Q):
             self.window.close()

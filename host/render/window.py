@@ -35,6 +35,12 @@ NO_DISPLAY = ("no display: DISPLAY is unset; run under a virtual X server "
               "(e.g. 'xvfb-run -a myoarm view …') or write frames offscreen with 'myoarm render'")
 
 
+def environment_keys(keys) -> dict:
+    """The keys that pick an environment in every window: 1/2/3 and A/B/C."""
+    return {keys.NUMBER_1: "A", keys.NUMBER_2: "B", keys.NUMBER_3: "C",
+            keys.A: "A", keys.B: "B", keys.C: "C"}
+
+
 class WindowError(RuntimeError):
     """No window could be opened (no display, no GLFW, no OpenGL 3.3): one line for the user."""
 
@@ -225,8 +231,7 @@ class Viewer:
         keys = self.window.keys
         if action != keys.ACTION_PRESS:
             return
-        env_keys = {keys.NUMBER_1: "A", keys.NUMBER_2: "B", keys.NUMBER_3: "C",
-                    keys.A: "A", keys.B: "B", keys.C: "C"}
+        env_keys = environment_keys(keys)
         if key in (keys.ESCAPE, keys.Q):
             self.window.close()
         elif key == keys.SPACE:
