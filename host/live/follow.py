@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import os
 import signal
@@ -132,6 +133,10 @@ def main(argv=None) -> int:
 
             surface = open_window(args.size, title="myoarm live — connecting…")
         _warm_up(surface, args)
+        # everything loaded so far (numpy, scipy, numba, moderngl: ~10⁶ objects) out of the
+        # collector's reach: a full collection of it stalls a frame by ~0.1 s
+        gc.collect()
+        gc.freeze()
     except Exception as err:  # noqa: BLE001 - the parent shows the one line
         _say(f"error: {' '.join(str(err).split())}")
         return 2
