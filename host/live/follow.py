@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-NICE = 10  # the view's scheduling priority below the bus loop's
+NICE = 10  # where SCHED_IDLE is missing: the view's priority below the bus loop's
 WAIT_FOR_LOG_S = 120.0  # the parent connects and checks the motion before the log appears
 
 
@@ -51,6 +51,14 @@ def _parse(argv):
     p.add_argument("--screenshot", type=Path)
     p.add_argument("--max-fps", type=float, default=60.0)
     return p.parse_args(argv)
+
+
+def _lowest_priority() -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        with contextlib.suppress(OSError):
+            os.nice(NICE)
 
 
 def _say(text: str) -> None:
@@ -119,9 +127,9 @@ def main(argv=None) -> int:
 
     args = _parse(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # the bus loop and the emulator come first: this process takes the CPU they leave
-    with contextlib.suppress(OSError):
-        os.nice(NICE)
+    # the bus loop and the emulator come first: this process (and llvmpipe's threads, which
+    # inherit it) takes only the CPU they leave — SCHED_IDLE where Linux has it, else nice
+    _lowest_priority()
     parent = os.getppid()
     try:
         if args.target == "offscreen":
