@@ -48,10 +48,8 @@ def _foreground(image: np.ndarray) -> float:
     return float(np.mean(np.abs(image.astype(int) - bg).sum(axis=-1) > 30))
 
 
-@pytest.fixture(scope="module")
-def offscreen_run(tmp_path_factory):
+def _offscreen_run(tmp):
     """The default live run (servo-demo, env B, 200 Hz) with the offscreen view."""
-    tmp = tmp_path_factory.mktemp("live_view")
     out = io.StringIO()
     request = LiveRequest(log=tmp / "live.jsonl", sim_args=("--seed", "3"))
     outcome, stats = run_viewed(request, out, target="offscreen", size=SIZE,
@@ -59,17 +57,25 @@ def offscreen_run(tmp_path_factory):
     return outcome, stats, tmp, out.getvalue()
 
 
-def test_offscreen_view_follows_the_whole_run(offscreen_run):
+@pytest.fixture(scope="module")
+def offscreen_run(tmp_path_factory):
+    """One such run shared by the tests that only read its log."""
+    return _offscreen_run(tmp_path_factory.mktemp("live_view"))
+
+
+def test_offscreen_view_follows_the_whole_run(tmp_path):
+    """A run of its own: a rerun after a failure makes a new one."""
     from PIL import Image
 
-    outcome, stats, tmp, text = offscreen_run
+    outcome, stats, tmp, text = _offscreen_run(tmp_path)
     assert outcome.result.stopped_by == "completed", text
     assert all(outcome.result.torque_off.values())
     log = read_log(tmp / "live.jsonl")
     assert not log.truncated
-    assert stats.samples == len(log.cycles)  # every cycle reached the estimator, in order
-    assert stats.frames > 20 and stats.frame_hz > 5
-    assert stats.latency_ms_median is not None and 0 < stats.latency_ms_median < 1000
+    assert stats.samples == len(log.cycles), stats  # every cycle reached the estimator
+    # the view runs under SCHED_IDLE: on a loaded machine it gets little, but it gets some
+    assert stats.frames > 20 and stats.frame_hz > 5, stats
+    assert stats.latency_ms_median is not None and 0 < stats.latency_ms_median < 1000, stats
     image = np.asarray(Image.open(tmp / "last.png").convert("RGB"))
     assert image.shape == (SIZE[1], SIZE[0], 3)
     assert _foreground(image) > 0.05  # the arm, its muscles, the grid and the HUD

@@ -24,11 +24,13 @@ DEJAVU = Path("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")
 _VERTEX = """
 #version 330
 uniform vec2 u_size;
+uniform float u_flip;  // -1: the image is drawn upside down (offscreen, read back top first)
 in vec2 in_pos;
 in vec4 in_colour;
 out vec4 v_colour;
 void main() {
-    gl_Position = vec4(2.0 * in_pos.x / u_size.x - 1.0, 1.0 - 2.0 * in_pos.y / u_size.y, 0, 1);
+    gl_Position = vec4(2.0 * in_pos.x / u_size.x - 1.0,
+                       u_flip * (1.0 - 2.0 * in_pos.y / u_size.y), 0, 1);
     v_colour = in_colour;
 }
 """
@@ -43,11 +45,13 @@ void main() { f_colour = v_colour; }
 _TEX_VERTEX = """
 #version 330
 uniform vec2 u_size;
+uniform float u_flip;
 in vec2 in_pos;
 in vec2 in_uv;
 out vec2 v_uv;
 void main() {
-    gl_Position = vec4(2.0 * in_pos.x / u_size.x - 1.0, 1.0 - 2.0 * in_pos.y / u_size.y, 0, 1);
+    gl_Position = vec4(2.0 * in_pos.x / u_size.x - 1.0,
+                       u_flip * (1.0 - 2.0 * in_pos.y / u_size.y), 0, 1);
     v_uv = in_uv;
 }
 """
@@ -231,8 +235,9 @@ class Hud:
             self._key = key
         return self._texture
 
-    def draw(self, size: tuple[int, int], state: HudState) -> None:
-        """Draw the HUD into the currently bound framebuffer of `size` (w, h)."""
+    def draw(self, size: tuple[int, int], state: HudState, flip_y: bool = False) -> None:
+        """Draw the HUD into the currently bound framebuffer of `size` (w, h); flip_y: the
+        frame is drawn upside down (see Scene.render)."""
         import moderngl
 
         lay = layout(state, size)
@@ -249,6 +254,7 @@ class Hud:
                     self._bars.orphan(len(data))
                 self._bars.write(data)
                 self.program["u_size"].value = u_size
+                self.program["u_flip"].value = -1.0 if flip_y else 1.0
                 self._bars_vao.render(moderngl.TRIANGLES, vertices=quads.shape[0])
             texture = self._text_texture(lay)
             w, h = lay.size
@@ -258,6 +264,7 @@ class Hud:
             self._quad.write(quad.tobytes())
             texture.use(0)
             self.tex_program["u_size"].value = u_size
+            self.tex_program["u_flip"].value = -1.0 if flip_y else 1.0
             self.tex_program["u_text"].value = 0
             self._quad_vao.render(moderngl.TRIANGLES)
         finally:

@@ -68,14 +68,16 @@ class OffscreenRenderer:
 
     def frame(self, instances: FrameInstances, camera: Camera | None = None,
               hud=None) -> np.ndarray:
-        """Render one frame: (H, W, 3) uint8, row 0 at the top; `hud` a HudState or None."""
+        """Render one frame: (H, W, 3) uint8, row 0 at the top, read-only; `hud` a HudState or
+        None."""
         with self.ctx:  # make this context current (several renderers may coexist)
-            self.scene.render(self.fbo, instances, camera, hud)
+            # drawn upside down: GL reads rows bottom-up, so the image comes back top first
+            self.scene.render(self.fbo, instances, camera, hud, flip_y=True)
             if self.resolve is not self.fbo:
                 self.ctx.copy_framebuffer(self.resolve, self.fbo)
             raw = self.resolve.read(components=3, alignment=1)
-        image = np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
-        return np.ascontiguousarray(image[::-1])  # GL reads bottom-up
+        # read-only (the bytes GL gave, not copied): every caller saves or composes it
+        return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
 
     @staticmethod
     def save_png(path, image: np.ndarray) -> Path:

@@ -232,17 +232,23 @@ class Scene:
         return n
 
     def render(self, fbo, instances: FrameInstances, camera: Camera | None = None,
-               hud=None) -> Camera:
+               hud=None, flip_y: bool = False) -> Camera:
         """Clear `fbo` and draw one frame; returns the camera used (the default fits bounds).
 
         `hud`: a host.render.hud.HudState drawn over the scene in the same pass (None: none).
+        `flip_y`: draw the frame upside down, so that GL's bottom-up read-back gives the top row
+        first (offscreen: saves flipping 2.7 MB in numpy every 1280×720 frame); the mirror
+        reverses the triangles' winding, so the front faces are the clockwise ones then.
         """
         import moderngl
 
         width, height = fbo.size
         aspect = width / height
         cam = camera or Camera.fit(instances.bounds, aspect)
-        vp = _gl_matrix(cam.view_proj(aspect))
+        view_proj = cam.view_proj(aspect)
+        if flip_y:
+            view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ view_proj
+        vp = _gl_matrix(view_proj)
         fbo.use()
         self.ctx.viewport = (0, 0, width, height)
         fbo.clear(*BACKGROUND, 1.0)
@@ -257,6 +263,7 @@ class Scene:
         # closed meshes wound counter-clockwise outwards, instance matrices without mirroring:
         # back faces are never seen, and llvmpipe shades every fragment it is given
         self.ctx.enable(moderngl.CULL_FACE)
+        self.ctx.front_face = "cw" if flip_y else "ccw"
         for kind, models, colours in (
             ("cylinders", instances.cylinders, instances.cylinder_colour),
             ("spheres", instances.spheres, instances.sphere_colour),
@@ -265,12 +272,13 @@ class Scene:
             if n:
                 self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
         self.ctx.disable(moderngl.CULL_FACE)
+        self.ctx.front_face = "ccw"
         if hud is not None:
             if self._hud is None:
                 from host.render.hud import Hud
 
                 self._hud = Hud(self.ctx)
-            self._hud.draw((width, height), hud)
+            self._hud.draw((width, height), hud, flip_y)
         return cam
 
 
