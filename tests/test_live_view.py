@@ -233,6 +233,28 @@ def test_live_window_under_xvfb(display, tmp_path):  # noqa: F811 - the fixture
     assert not read_log(tmp_path / "w.jsonl").truncated
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_ends_the_windowed_run_and_its_window(display, tmp_path, sig):  # noqa: F811
+    """Ctrl-C (or SIGTERM) during a windowed run: torque off, the window goes, exit 130 — it
+    does not wait for the user to close the window."""
+    path = tmp_path / "s.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "host.cli.main", "live", "--log", path,
+                             "--size", "320x240"], env=_env(DISPLAY=display),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and path.stat().st_size > 60_000:  # moving
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, sig)  # as a terminal's Ctrl-C: the whole process group
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, out + err
+    assert "torque J1: off, J2: off" in out
+    assert read_log(path).summary["stopped_by"].startswith(("SIGINT", "SIGTERM"))
+    assert "close the window" not in out
+
+
 def _view_children() -> list[int]:
     """PIDs of this process's host.live.follow children."""
     me = os.getpid()

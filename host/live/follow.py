@@ -127,6 +127,8 @@ def main(argv=None) -> int:
 
     args = _parse(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the parent ends the view with SIGTERM: unwind, so the stats and screenshot get written
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(0))
     # the bus loop and the emulator come first: this process (and llvmpipe's threads, which
     # inherit it) takes only the CPU they leave — SCHED_IDLE where Linux has it, else nice
     _lowest_priority()

@@ -134,7 +134,9 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
 
         try:
             outcome = run_session(request, out, on_cycle=watch_view, stop=stop)
-            if exit_at_end or target == "offscreen":
+            if outcome.result.stopped_by.startswith(("SIGINT", "SIGTERM", "window closed")):
+                pass  # the user ended it: the view goes too (finally)
+            elif exit_at_end or target == "offscreen":
                 proc.wait(END_TIMEOUT_S + linger_s)
             else:
                 print("the run has ended; close the window to exit", file=out, flush=True)
