@@ -188,7 +188,7 @@ def test_sim_serve_truth_is_written_while_serving_and_completed_on_exit(tmp_path
     truth = read_truth(path, ARM)
     assert path.read_text().endswith("\n")
     rows = np.loadtxt(path, delimiter=",", skiprows=1)
-    assert rows[-1, 1] >= last  # the rows up to the exit are there
+    assert rows[-1, 1] >= last - 1e-6  # the rows up to the exit are there (CSV rounding)
     # t_host is the host's monotonic clock of that simulated instant: the state answered
     # between `asked` and `answered` (the physics catches up to the clock first, to a step)
     k = int(np.argmin(np.abs(rows[:, 1] - state["t"])))
