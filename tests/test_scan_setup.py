@@ -4,6 +4,7 @@ the emulator through the real SDK."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import subprocess
 import sys
@@ -58,11 +59,16 @@ def test_default_bauds():
 
 
 def test_scan_finds_both_servos_then_after_a_baud_change():
-    with SimProcess(["--noise", "0"]) as sim:
+    with SimProcess(["--noise", "0", "--env", "A"]) as sim:  # A: no gravity, the arm stays
         events = []
         found = scan(sim.port, [1_000_000], on_event=events.append)
-        assert found == [Found(1_000_000, 1, "XM430-W350", 48, "broadcast"),
-                         Found(1_000_000, 2, "XM430-W350", 48, "broadcast")]
+        ticks = [f.position_ticks for f in found]
+        assert found == [Found(1_000_000, 1, "XM430-W350", 48, "broadcast", ticks[0]),
+                         Found(1_000_000, 2, "XM430-W350", 48, "broadcast", ticks[1])]
+        # the emulated arm rests where it is: Present Position as the servos report it
+        state = sim.state()
+        for f, q in zip(found, state["q"], strict=True):
+            assert f.position_ticks == pytest.approx(2048 + q * 4096 / (2 * math.pi), abs=1)
         with open_bus(sim.port, 1_000_000) as bus:
             ok(lambda: bus.write(2, BAUD, 1, 1))  # servo 2 → 57600
         found = scan(sim.port, [57600, 1_000_000, 4_500_000], on_event=events.append)

@@ -11,8 +11,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from host.bus.bus import open_bus
-from host.bus.profiles import known_models, load_profile, profile_by_number
-from host.bus.sdk import MAX_ID, CommCorrupt, CommTimeout, sdk_supports_baud
+from host.bus.profiles import decode, known_models, load_profile, profile_by_number
+from host.bus.sdk import MAX_ID, CommCorrupt, CommTimeout, StatusError, sdk_supports_baud
 
 BROADCAST_TRIES = 2
 
@@ -24,6 +24,9 @@ class Found:
     model_name: str  # the profile's name, or "model N" for a model without a profile
     firmware: int
     method: str  # "broadcast" or "unicast" (the one-by-one fallback)
+    # Present Position, raw ticks, when the model has a profile and the read came back (the
+    # hardware file's zero_ticks: put the joint at 0 rad by hand, torque off, and scan)
+    position_ticks: int | None = None
 
 
 def default_bauds() -> list[int]:
@@ -37,6 +40,21 @@ def model_name(number: int) -> str:
         return profile_by_number(number).model_name
     except KeyError:
         return f"model {number}"
+
+
+def _position(bus, sid: int, model_number: int) -> int | None:
+    """Present Position of a found servo, raw ticks (None: no profile, or no reply)."""
+    try:
+        item = profile_by_number(model_number).item("Present Position")
+    except KeyError:
+        return None
+    for _ in range(2):
+        try:
+            raw, _ = bus.read(sid, item.address, item.size)
+            return decode(item, raw)
+        except (CommTimeout, CommCorrupt, StatusError):
+            continue
+    return None
 
 
 def scan(port_path: str, bauds: Iterable[int] | None = None, *,
@@ -71,7 +89,8 @@ def scan(port_path: str, bauds: Iterable[int] | None = None, *,
                     replies, damaged = err.found, True
             tick(baud, 1, 1)
             if replies and not damaged:
-                found += [Found(baud, sid, model_name(m), fw, "broadcast")
+                found += [Found(baud, sid, model_name(m), fw, "broadcast",
+                                _position(bus, sid, m))
                           for sid, (m, fw) in sorted(replies.items())]
                 say(f"{baud} bit/s: broadcast ping found {len(replies)} servo(s)")
                 continue
@@ -80,7 +99,8 @@ def scan(port_path: str, bauds: Iterable[int] | None = None, *,
             for sid in range(MAX_ID + 1):
                 try:
                     m, fw = bus.ping(sid)
-                    found.append(Found(baud, sid, model_name(m), fw, "unicast"))
+                    found.append(Found(baud, sid, model_name(m), fw, "unicast",
+                                       _position(bus, sid, m)))
                 except (CommTimeout, CommCorrupt):
                     pass  # nobody there (a lost reply is not retried: 253 IDs × 34 ms already)
                 tick(baud, sid + 1, MAX_ID + 1)

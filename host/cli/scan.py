@@ -27,7 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "Ping every servo on a port at each baud rate: one broadcast PING per rate, and "
             "where that finds nothing IDs 0–252 one by one (about 9 s per rate). Prints a "
-            "table of baud rate, ID, model, firmware and how each was found. Exit status 0 "
+            "table of baud rate, ID, model, firmware, Present Position (raw ticks: with the "
+            "torque off, hold a joint at 0 rad and read its zero_ticks for the hardware file) "
+            "and how each was found. Exit status 0 "
             "when at least one servo answered, 1 when none did, 2 when the port cannot be "
             "opened."
         ),
@@ -65,9 +67,10 @@ def run(args: argparse.Namespace) -> int:
         print("no servo answered", file=sys.stderr)
         return 1
     table = Table(title=f"servos on {args.port}")
-    for column in ("baud (bit/s)", "ID", "model", "firmware", "found by"):
-        table.add_column(column, justify="right" if column in ("ID", "firmware") else "left")
+    for column in ("baud (bit/s)", "ID", "model", "firmware", "position (ticks)", "found by"):
+        table.add_column(column, justify="left" if column in ("model", "found by") else "right")
     for f in found:
-        table.add_row(str(f.baud), str(f.id), f.model_name, str(f.firmware), f.method)
+        table.add_row(str(f.baud), str(f.id), f.model_name, str(f.firmware),
+                      "—" if f.position_ticks is None else str(f.position_ticks), f.method)
     Console(file=sys.stdout, soft_wrap=True).print(table)
     return 0
