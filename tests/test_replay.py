@@ -168,7 +168,7 @@ def test_gaps_stay_nan_short_ones_are_bridged(files):
     env = load_environment("C")
     states = estimate_with_gaps(ARM, env, t, q, qd, qdd)
     assert np.isnan(states.tau[gap]).all() and np.isnan(states.activation[gap]).all()
-    assert np.isnan(states.tendon_force[gap]).all() and (states.flags[gap] == 0).all()
+    assert np.isnan(states.tendon_force[gap]).all() and (states.flags[gap] == 16).all()  # NO_DATA
     assert np.isfinite(states.tau[~near(t, [GAP_LOG])]).all()
 
 

@@ -36,7 +36,7 @@ Offline pipeline (host/replay/pipeline.py):
   3. zero-phase Savitzky-Golay smoothing (cubic) for angle, velocity and acceleration,
      window round(0.080 s x rate) samples made odd, at least 5 (17 at 200 Hz, 81 at 1 kHz)
   4. the estimator on every stretch where all joints are measured; elsewhere the muscle
-     and torque columns are nan and flags 0; smoothed angles up to 0.5 deg outside a
+     and torque columns are nan and flags 16 (no data); smoothed angles up to 0.5 deg outside a
      joint's range are clipped onto it
 Outputs (one of --view, --out, --csv; --sto may be added to any, or given alone):
   --csv FILE     the columns of 'myoarm estimate' (see 'myoarm estimate --help'), one row

@@ -15,6 +15,8 @@ class MuscleFlag(IntFlag):
     TENDON_RUPTURE  4  the tendon force would exceed 3.5 F0 (strain above 10 %, eq. 9, 13).
     SLACK           8  the musculotendon path is shorter than the tendon slack length: the
                        muscle carries no force and its fiber length is undefined (NaN).
+    NO_DATA        16  (replay) the sample lies in a gap of the measurement: no estimate was
+                       made, every state is NaN.
     """
 
     NONE = 0
@@ -22,6 +24,7 @@ class MuscleFlag(IntFlag):
     INFEASIBLE = 2
     TENDON_RUPTURE = 4
     SLACK = 8
+    NO_DATA = 16
 
 
 # A joint's torque is reproduced by its muscles unless one of them carries one of these.
@@ -34,6 +37,7 @@ FLAG_MEANINGS = {
     MuscleFlag.INFEASIBLE: "no muscle of the joint can make the torque (values nan)",
     MuscleFlag.TENDON_RUPTURE: "tendon force would exceed 3.5 F0 (strain > 10 %)",
     MuscleFlag.SLACK: "path shorter than the tendon slack length: no force, fiber length nan",
+    MuscleFlag.NO_DATA: "replay: a gap in the measurement, no estimate (values nan)",
 }
 
 

@@ -32,7 +32,7 @@ Anything else is one InputError naming the file and what was expected.
 contiguous stretch of the grid where all joints have θ, θ̇, θ̈ (each stretch starts afresh, so
 the fiber velocity of eq. 18 never spans a gap). Grid samples without a complete measurement
 keep the per-joint θ, θ̇, θ̈ they have and NaN in every other state (torque, activation, lengths,
-forces) with flags 0. Smoothed angles that overshoot a joint's range by at most
+forces) with the flag NO_DATA (16). Smoothed angles that overshoot a joint's range by at most
 RANGE_SLACK_RAD (0.5°: quantisation noise and filter overshoot of a motion that ends on a
 limit) are clipped onto it before the estimator; farther out the estimator's range error is
 raised, naming the source file.
@@ -51,6 +51,7 @@ import numpy as np
 
 from host.errors import InputError
 from host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
+from host.muscles.flags import MuscleFlag
 from host.recording.filters import (
     MAX_GAP_S,
     POLYORDER,
@@ -152,7 +153,7 @@ def _clip_to_range(arm, q: np.ndarray) -> np.ndarray:
 def estimate_with_gaps(arm, env, t, q, qd, qdd,
                        options: EstimatorOptions = DEFAULT_OPTIONS) -> MuscleStates:
     """The estimator on each contiguous stretch of samples where every joint has finite θ, θ̇,
-    θ̈; NaN states (flags 0) elsewhere (see the module docstring). InputError when no stretch
+    θ̈; NaN states flagged NO_DATA elsewhere (see the module docstring). InputError when no stretch
     exists."""
     t = np.asarray(t, dtype=float)
     q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
@@ -176,6 +177,7 @@ def estimate_with_gaps(arm, env, t, q, qd, qdd,
             arr[a:b] = getattr(part, name)
     assert out is not None
     out["t"] = t.copy()
+    out["flags"][~ok] = int(MuscleFlag.NO_DATA)
     for name, raw in (("q", qc), ("qd", qd), ("qdd", qdd)):
         out[name][~ok] = raw[~ok]  # per joint what the filter has; NaN where it has nothing
     return MuscleStates(**out)
