@@ -130,7 +130,9 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
         def watch_view(record: dict) -> None:  # noqa: ARG001 - the loop's on_cycle signature
             count[0] += 1
             if count[0] % CHILD_CHECK_CYCLES == 0 and proc.poll() is not None:
-                stop.request("window closed")
+                # 0: the user closed it; anything else: the view crashed (its stderr says why)
+                stop.request("window closed" if proc.returncode == 0 else
+                             f"live view failed (exit status {proc.returncode})")
 
         try:
             outcome = run_session(request, out, on_cycle=watch_view, stop=stop)
