@@ -229,6 +229,32 @@ def test_goals_and_read_state_follow_the_emulator(bus, servos):
     assert r.t <= time.monotonic() and r.retries == len(r.errors)
 
 
+def test_prepared_sync_write_packets_are_protocol_packets(bus):
+    """The live loop's prepared SYNC_WRITE packets, against the emulator's own encoder (a
+    separate implementation of Protocol 2.0), byte stuffing included."""
+    from sim.protocol import instruction_packet
+
+    for values in ({1: b"\x00\x08\x00\x00", 2: b"\x10\x0c\x00\x00"},
+                   {1: b"\xff\xff\xfd\x00", 2: b"\x00\x00\x00\x00"}):  # needs stuffing
+        params = bytes([116, 0, 4, 0]) + b"".join(bytes([sid]) + v for sid, v in values.items())
+        assert bus.sync_write_packet(116, 4, values) == instruction_packet(0xFE, 0x83, params)
+    with pytest.raises(ValueError, match="4 bytes"):
+        bus.sync_write_packet(116, 4, {1: b"\x00"})
+
+
+def test_goal_packets_move_the_emulator(bus, servos):
+    servos.set_profile(velocity=0, acceleration=0)
+    servos.torque(True)
+    goal = [-0.3, 0.8]
+    packets = servos.goal_packets(np.array([goal]))
+    with pytest.raises(LimitError):
+        servos.goal_packets(np.array([goal, [0.0, -0.5]]))  # every row checked first
+    servos.send_goal_packet(packets[0])
+    time.sleep(1.5)  # settle
+    r = servos.read_state(time.monotonic() + 0.2)
+    assert r.q == pytest.approx(goal, abs=0.05)
+
+
 @pytest.mark.parametrize("fast", [False, True])
 def test_read_state_retries_until_the_deadline(bus, servos, fast):
     servos.fast_sync_read = fast

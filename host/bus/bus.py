@@ -83,6 +83,12 @@ class Bus:
     def sync_write(self, addr: int, size: int, values: dict[int, bytes]) -> None:
         self._port.sync_write(addr, size, values)
 
+    def sync_write_packet(self, addr: int, size: int, values: dict[int, bytes]) -> bytes:
+        return self._port.sync_write_packet(addr, size, values)
+
+    def send_packet(self, packet: bytes) -> None:
+        self._port.send_packet(packet)
+
     def sync_read(self, addr: int, size: int, ids: Iterable[int], fast: bool) -> SyncResult:
         return self._port.sync_read(addr, size, ids, fast)
 

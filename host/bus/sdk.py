@@ -36,6 +36,7 @@ BROADCAST_ID = 0xFE
 MAX_ID = 252
 INST_PING, INST_READ, INST_WRITE = 0x01, 0x02, 0x03
 INST_FACTORY_RESET, INST_REBOOT = 0x06, 0x08
+INST_SYNC_WRITE = 0x83
 STATUS = 0x55
 ALERT_BIT = 0x80
 # Protocol 2.0 error byte, low 7 bits (ROBOTIS e-manual).
@@ -344,6 +345,31 @@ class SdkPort:
             result = group.txPacket()
         if result != COMM_SUCCESS:
             raise self._fail(result, None)
+
+    def sync_write_packet(self, addr: int, size: int, values: dict[int, bytes]) -> bytes:
+        """The SYNC_WRITE instruction packet of `values` (as sync_write sends it), byte-stuffed
+        and with its CRC, for `send_packet`: the live loop builds each cycle's once, before
+        anything moves, instead of the SDK's per-call list work (≈ 60 µs a cycle here)."""
+        param: list[int] = []
+        for sid, data in values.items():
+            if len(data) != size or not 0 <= sid <= MAX_ID:
+                raise ValueError(f"sync write to ID {sid}: expected {size} bytes")
+            param += [sid, *data]
+        n = len(param) + 7
+        tx = [0, 0, 0, 0, BROADCAST_ID, n & 0xFF, n >> 8, INST_SYNC_WRITE, addr & 0xFF,
+              addr >> 8, size & 0xFF, size >> 8, *param, 0, 0]
+        tx = self._ph.addStuffing(tx)  # its result (the SDK's own txPacket drops it)
+        total = (tx[5] | tx[6] << 8) + 7
+        tx[0:4] = [0xFF, 0xFF, 0xFD, 0x00]
+        crc = self._ph.updateCRC(0, tx, total - 2)
+        tx[total - 2], tx[total - 1] = crc & 0xFF, crc >> 8
+        return bytes(tx[:total])
+
+    def send_packet(self, packet: bytes) -> None:
+        """Write a prepared instruction packet that gets no status back (`sync_write_packet`)."""
+        with self._owned():
+            if self._port.writePort(packet) != len(packet):
+                raise PortError(f"writing to {self.path} failed", self.path)
 
     def sync_read(self, addr: int, size: int, ids: Iterable[int], fast: bool) -> SyncResult:
         """SYNC_READ (or FAST_SYNC_READ) of `size` bytes at `addr` from `ids`. Never raises for

@@ -266,17 +266,25 @@ class ArmServos:
 
     def goal_payloads(self, q_rows: np.ndarray) -> list[dict[int, bytes]]:
         """The Goal Position sync-write payload of every row of `q_rows` (n, dof), all rows
-        checked against the limits first (LimitError before anything is sent): the live loop
-        converts its whole plan once, so a cycle only sends bytes."""
+        checked against the limits first (LimitError before anything is sent)."""
         q_rows = self.check_limits(np.atleast_2d(q_rows))
         ticks = np.rint(self._zero + self._dir * q_rows / self._goal_factor).astype(np.int64)
         pairs = list(zip(self.ids, self._goal_items, strict=True))
         return [{sid: encode(it, t) for (sid, it), t in zip(pairs, row, strict=True)}
                 for row in ticks.tolist()]
 
+    def goal_packets(self, q_rows: np.ndarray) -> list[bytes]:
+        """`goal_payloads` as finished SYNC_WRITE packets: the live loop converts its whole
+        plan once, so a cycle only writes bytes (`send_goal_packet`)."""
+        return [self.bus.sync_write_packet(116, 4, p) for p in self.goal_payloads(q_rows)]
+
     def send_goals(self, payload: dict[int, bytes]) -> None:
         """One SYNC_WRITE of a `goal_payloads` entry."""
         self.bus.sync_write(116, 4, payload)
+
+    def send_goal_packet(self, packet: bytes) -> None:
+        """One SYNC_WRITE of a `goal_packets` entry."""
+        self.bus.send_packet(packet)
 
     def from_ticks(self, ticks: Sequence[float] | np.ndarray) -> np.ndarray:
         """Joint angles, rad, of Present Position values (NaN stays NaN)."""

@@ -184,7 +184,7 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
                            "within 0.2 s")
         plan = _Plan(motion, first.q, soft_start_duration(servos, first.q, motion.start),
                      motion.duration, options.hold_s, period)
-        payloads = servos.goal_payloads(plan.q)  # every pose checked and encoded before torque
+        payloads = servos.goal_packets(plan.q)  # every pose checked and encoded before torque
         if stop is not None and stop.is_set():
             raise Stopped()
         servos.set_watchdog(options.watchdog_ms)
@@ -240,7 +240,7 @@ def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, 
             raise Stopped()
         phase, cmd = plan.at(k)
         silent = start - last_command if last_command is not None else 0.0
-        servos.send_goals(payloads[k])
+        servos.send_goal_packet(payloads[k])
         last_command = time.monotonic()
         if silent > watchdog_s > 0:  # the goals just sent may have been refused
             _check_watchdog(servos, silent, watchdog_s)
