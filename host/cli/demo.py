@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     except (ViewError, RenderError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
-    print(f"log: {result.log}")
+    # the session has printed "log: PATH" already
     if result.video is not None:
         print(f"video: {result.video}")
     if result.sheet is not None:
