@@ -94,18 +94,17 @@ def view_alone(recorded: Path, tmp: Path, view: str, size: tuple[int, int]):
     import subprocess
     import time
 
+    from host.live.overlay import LogFollower
     from host.live.viewed import ViewStats, start_view
     from host.recording.log import LogWriter
-    from host.recording.schema import FORMAT
 
-    lines = recorded.read_text(encoding="utf-8").splitlines()
-    header = json.loads(lines[0])
-    assert header["format"] == FORMAT
-    records = [json.loads(line) for line in lines[1:] if not line.startswith('{"summary"')]
+    follower = LogFollower(recorded)
+    records = follower.poll()
+    follower.close()
     path, stats_path = tmp / "alone.jsonl", tmp / "alone.json"
     proc = start_view(path, target=view, size=size, exit_at_end=True, stats=stats_path)
     try:
-        meta = dict(header["metadata"])
+        meta = dict(follower.metadata)
         meta.pop("start_monotonic", None)
         with LogWriter(path, meta) as log:
             origin = log.metadata["start_monotonic"]

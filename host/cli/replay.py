@@ -15,7 +15,6 @@ from host.cli.common import (
 )
 from host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
 
-BUILTIN_ENVS = ("A", "B", "C")
 FALLBACK_ENV = "B"
 DEFAULT_SIZE = (1280, 720)
 DEFAULT_STEP = 0.1
@@ -100,11 +99,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def default_env(source) -> str:
     """The log's own environment when its metadata names A, B or C, else FALLBACK_ENV."""
     name = getattr(source, "environment", None)
-    return name if name in BUILTIN_ENVS else FALLBACK_ENV
+    from host.model import BUILTIN_ENVIRONMENTS
+
+    return name if name in BUILTIN_ENVIRONMENTS else FALLBACK_ENV
 
 
 def env_label(spec: str) -> str:
-    return spec if spec in BUILTIN_ENVS else Path(spec).name
+    from host.model import environment_label
+
+    return environment_label(spec)
 
 
 def _check_arguments(args: argparse.Namespace) -> None:
@@ -237,14 +240,10 @@ def replay_animation(arm, source, spec: str):
     (host.render.window.build_log_animation); no ghost unless the source is a log."""
     import dataclasses
 
-    from host.model import load_environment
+    from host.model import load_environments
     from host.render.window import build_log_animation
 
-    envs = {}
-    if spec not in BUILTIN_ENVS:
-        envs[env_label(spec)] = load_environment(spec)
-    for name in BUILTIN_ENVS:
-        envs[name] = load_environment(name)
+    envs, _ = load_environments(spec)
     animation = build_log_animation(arm, source, envs)
     if source.cmd_q is None:
         animation = dataclasses.replace(animation, ghosted=None)

@@ -9,8 +9,6 @@ from pathlib import Path
 
 from host.cli.common import PROG, HelpFormatter, add_model_arguments, check_output_file, parse_size
 
-BUILTIN_ENVS = ("A", "B", "C")
-
 EPILOG = """\
 Keys:   space pause/resume · right/left step 10 ms when paused · 1/2/3 (or A/B/C)
         environment A/B/C (the motion stays, the estimate changes) · 0 back to --env ·
@@ -70,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from host.cli.common import load_inputs
     from host.errors import InputError
-    from host.model import load_environment
+    from host.model import load_environments
     from host.render.window import (
         Viewer,
         WindowError,
@@ -84,12 +82,7 @@ def run(args: argparse.Namespace) -> int:
     if args.log is not None and args.motion is not None:
         raise InputError("--log and --motion are alternatives: give one")
     inputs = load_inputs(args)
-    envs = {}
-    if args.env not in BUILTIN_ENVS:
-        envs[Path(args.env).name] = load_environment(args.env)
-    for name in BUILTIN_ENVS:
-        envs[name] = load_environment(name)
-    start = args.env if args.env in BUILTIN_ENVS else Path(args.env).name
+    envs, start = load_environments(args.env)
     if args.log is not None:
         from host.recording.log import read_log
         from host.render.frames import log_span

@@ -66,18 +66,24 @@ def servo_torque(profiles: Sequence[Profile], cur) -> np.ndarray:
     return cur * factors
 
 
-def profiles_of_log(log: Log) -> list[Profile]:
-    """The servo profiles of a log, from metadata["servos"]["servos"][k]["model_name"]."""
+def profiles_of_metadata(metadata: dict, where: object) -> list[Profile]:
+    """The servo profiles named by a log's metadata (servos.servos[k].model_name, in joint
+    order); InputError naming `where` (the log) when they are missing."""
     try:
-        servos = log.metadata["servos"]["servos"]
-        models = [s["model_name"] for s in servos]
+        models = [s["model_name"] for s in metadata["servos"]["servos"]]
     except (KeyError, TypeError):
-        raise InputError(f"{log.path}: the metadata names no servo models "
+        raise InputError(f"{where}: the metadata names no servo models "
                          "(servos.servos[].model_name)") from None
-    if len(models) != len(log.joints):
-        raise InputError(f"{log.path}: {len(models)} servos in the metadata for "
-                         f"{len(log.joints)} joints")
+    joints = metadata.get("joints") or []
+    if len(models) != len(joints):
+        raise InputError(f"{where}: {len(models)} servos in the metadata for {len(joints)} "
+                         "joints")
     return [load_profile(m) for m in models]
+
+
+def profiles_of_log(log: Log) -> list[Profile]:
+    """The servo profiles of a log (`profiles_of_metadata`)."""
+    return profiles_of_metadata({**log.metadata, "joints": list(log.joints)}, log.path)
 
 
 # -- inverse dynamics of the measured motion --------------------------------------------------

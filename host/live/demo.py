@@ -72,33 +72,30 @@ def render_demo(log_path: Path, env: str, out_dir: Path, size: tuple[int, int] =
                 progress=None) -> tuple[Path, Path]:
     """The logged run replayed offscreen: OUT/demo.mp4 at VIDEO_FPS over the whole log and a
     SHEET_ROWS × SHEET_COLS contact sheet of evenly spaced moments (each tile with its HUD)."""
-    from host.model import DEFAULT_ARM, load_arm, load_environment
+    from host.model import load_environment
     from host.recording.log import read_log
-    from host.render.frames import frames_from_log, log_span
-    from host.render.grid import compose, write_grid
+    from host.recording.reader import recorded_arm
+    from host.render.frames import frames_from_replay, log_span
+    from host.render.grid import compose, render_tiles, write_grid
     from host.render.offscreen import OffscreenRenderer
     from host.render.output import render_video
+    from host.replay.pipeline import replay
 
     log = read_log(log_path)
-    arm = load_arm((log.metadata.get("arm") or {}).get("path") or DEFAULT_ARM)
+    arm = recorded_arm(log.metadata)
     environment = load_environment(env)
     first, last = log_span(log)
     times = np.arange(0.0, last + 1e-9, 1.0 / VIDEO_FPS)
-    frames = frames_from_log(arm, environment, log, times)
+    states, extras = replay(arm, environment, log)  # once: the video and the sheet share it
+    frames = frames_from_replay(states, extras, times)
     video = render_video(arm, frames, out_dir / "demo.mp4", size, VIDEO_FPS, env,
                          progress=progress)
     n = SHEET_ROWS * SHEET_COLS
     picks = np.linspace(first, last, n)
-    sheet_frames = frames_from_log(arm, environment, log, picks)
-    from host.render.frames import frame_instances
-
-    inst = frame_instances(arm, sheet_frames)
-    tiles = np.empty((SHEET_ROWS, SHEET_COLS, SHEET_TILE[1], SHEET_TILE[0], 3), np.uint8)
+    sheet_frames = frames_from_replay(states, extras, picks)
     with OffscreenRenderer(*SHEET_TILE, samples=4) as renderer:
-        camera = renderer.camera(inst)
-        for k in range(n):
-            hud = sheet_frames.hud(arm, k, env)
-            tiles[k // SHEET_COLS, k % SHEET_COLS] = renderer.frame(inst.frame(k), camera, hud)
+        tiles = render_tiles(renderer, arm, sheet_frames, hud_env=env).reshape(
+            SHEET_ROWS, SHEET_COLS, SHEET_TILE[1], SHEET_TILE[0], 3)
     step = (last - first) / (n - 1)
     sheet = write_grid(out_dir / "demo-sheet.png", compose(
         tiles, [f"{picks[r * SHEET_COLS]:.2f} s" for r in range(SHEET_ROWS)],

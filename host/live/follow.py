@@ -80,15 +80,14 @@ def stats_of(view) -> dict:
 
 def _view_inputs(metadata: dict):
     """(arm, environments, the run's environment name) from a live log's metadata."""
-    from host.live.viewed import environments
-    from host.model import DEFAULT_ARM, load_arm
+    from host.model import BUILTIN_ENVIRONMENTS, load_environments
+    from host.recording.reader import recorded_arm
 
-
-    arm_path = (metadata.get("arm") or {}).get("path") or DEFAULT_ARM
     env = metadata.get("environment") or {}
     name = env.get("name") or "B"
-    envs, own = environments(name if name in ("A", "B", "C") else env.get("path") or "B")
-    return load_arm(arm_path), envs, own
+    envs, own = load_environments(name if name in BUILTIN_ENVIRONMENTS
+                                  else env.get("path") or "B")
+    return recorded_arm(metadata), envs, own
 
 
 class _Nothing:
@@ -96,14 +95,13 @@ class _Nothing:
         return []
 
 
-def _warm_up(surface, args) -> None:
+def _warm_up(surface, scene, args) -> None:
     """Two frames of the default arm before "ready": the estimator's compiled kernels load and
     llvmpipe compiles its shaders at the first draw (≈ 0.1–0.5 s) — not on the run's first
     samples."""
     from host.live.overlay import LiveEstimate
     from host.model import DEFAULT_ARM, load_arm, load_environment
     from host.render.live_view import LiveView
-    from host.render.scene import Scene
 
     arm = load_arm(DEFAULT_ARM)
     estimate = LiveEstimate(arm, {"B": load_environment("B")}, 200.0, np.full(arm.dof, np.nan))
@@ -112,11 +110,11 @@ def _warm_up(surface, args) -> None:
         estimate.feed({"t": 0.005 * k, "q": mid.tolist(), "qd": [0.0] * arm.dof,
                        "cur": [0.0] * arm.dof, "cmd_q": mid.tolist(), "phase": "start"})
     if args.target == "offscreen":
-        scene, screen, present = surface.scene, surface.screen, surface.present
+        screen, present = surface.screen, surface.present
     else:
         from host.render.window import _Screen
 
-        scene, screen, present = Scene(surface.ctx), _Screen(surface), surface.swap_buffers
+        screen, present = _Screen(surface), surface.swap_buffers
     view = LiveView(scene, screen, present, arm, estimate, _Nothing(), 0.0, "B", args.hud, 0)
     for _ in range(2):
         view.step()
@@ -138,11 +136,14 @@ def main(argv=None) -> int:
             from host.render.live_view import OffscreenTarget
 
             surface = OffscreenTarget(args.size)
+            scene = surface.scene
         else:
+            from host.render.scene import Scene
             from host.render.window import open_window
 
             surface = open_window(args.size, title="myoarm live — connecting…")
-        _warm_up(surface, args)
+            scene = Scene(surface.ctx)  # the one the warm-up and the viewer both draw with
+        _warm_up(surface, scene, args)
         # everything loaded so far (numpy, scipy, numba, moderngl: ~10⁶ objects) out of the
         # collector's reach: a full collection of it stalls a frame by ~0.1 s
         gc.collect()
@@ -179,13 +180,14 @@ def main(argv=None) -> int:
         if offscreen:
             from host.render.live_view import LiveView
 
-            view = LiveView(surface.scene, surface.screen, surface.present, arm, estimate,
+            view = LiveView(scene, surface.screen, surface.present, arm, estimate,
                             follower, origin, own, args.hud, args.max_fps, read=surface.read)
             step = view.step
         else:
             from host.render.live_view import LiveWindowViewer
 
-            viewer = LiveWindowViewer(surface, arm, estimate, follower, origin, own, args.hud)
+            viewer = LiveWindowViewer(surface, arm, estimate, follower, origin, own, args.hud,
+                                      scene=scene)
             view, step = viewer.view, viewer.step
         ended_at = None
         while not closing():

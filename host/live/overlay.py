@@ -99,16 +99,13 @@ class LogFollower:
 def torque_per_unit(metadata: dict) -> np.ndarray:
     """N·m per logged `cur` unit per joint from the log's servo models (host.crosscheck:
     torque per amp, or stall torque for servos logging load); NaN without servo models."""
-    from host.bus.profiles import load_profile, torque_factors
+    from host.bus.profiles import torque_factors
+    from host.crosscheck.torque import profiles_of_metadata
 
-    joints = metadata.get("joints", [])
     try:
-        models = [s["model_name"] for s in metadata["servos"]["servos"]]
-    except (KeyError, TypeError):
-        return np.full(len(joints), np.nan)  # no servo info: no cross-check
-    if len(models) != len(joints):
-        return np.full(len(joints), np.nan)
-    return torque_factors([load_profile(m) for m in models])
+        return torque_factors(profiles_of_metadata(metadata, "the live log"))
+    except InputError:  # no servo info: no cross-check
+        return np.full(len(metadata.get("joints", [])), np.nan)
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-import numpy as np
-
 from host.bus.bus import open_bus
 from host.bus.hardware import Hardware, load_hardware, sim_hardware
 from host.bus.profiles import load_profile
@@ -39,20 +37,6 @@ class LiveRequest:
     duration_s: float | None = None
     log: Path = Path("out/live/live.jsonl")
     sim_args: tuple[str, ...] = ()  # extra `myoarm sim serve` options (tests: faults, seed)
-
-
-@dataclass(frozen=True)
-class LiveStart:
-    """What a live view needs once the servos answered, before the first cycle (on_start)."""
-
-    arm: object  # host.model.arm.Arm
-    env: object  # the environment the arm's physics runs in (the estimate's default)
-    motion: object
-    hardware: Hardware
-    torque_per_unit: tuple[float, ...]  # N·m per logged `cur` unit, per joint (A or load)
-    origin: float  # host monotonic clock at the log's t = 0 (metadata.start_monotonic)
-    rate_hz: float
-    log: Path
 
 
 @dataclass
@@ -129,10 +113,10 @@ def _check_limits(hardware: Hardware, motion) -> None:
                     f"{math.degrees(j.upper):.1f}°] in {hardware.source or hardware.name}")
 
 
-def run_session(request: LiveRequest, out: TextIO, *, on_start=None, on_cycle=None,
+def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
                 stop=None) -> LiveOutcome:
-    """One run. on_start(LiveStart) once connected; on_cycle(record) after every cycle and
-    `stop` (a host.live.loop.StopRequest) as in host.live.loop.run_live."""
+    """One run. on_cycle(record) after every cycle and `stop` (a host.live.loop.StopRequest)
+    as in host.live.loop.run_live."""
     arm = load_arm(request.arm or DEFAULT_ARM)
     env = load_environment(request.env)
     motion = load_motion(request.motion or DEFAULT_LIVE_MOTION, arm)
@@ -173,15 +157,6 @@ def run_session(request: LiveRequest, out: TextIO, *, on_start=None, on_cycle=No
         if truth is not None:
             meta["emulator_truth"] = truth.name  # in the log's folder
         log = LogWriter(request.log, meta)
-        if on_start is not None:
-            try:
-                on_start(LiveStart(arm, env, motion, hardware,
-                                   tuple(servos.torque_from_current(np.ones(arm.dof)).tolist()),
-                                   float(log.metadata["start_monotonic"]), request.rate_hz,
-                                   request.log))
-            except BaseException:
-                log.close()
-                raise
         result = run_live(servos, motion, log, LiveOptions(rate_hz=request.rate_hz,
                                                             watchdog_ms=hardware.watchdog_ms),
                           on_cycle=on_cycle, stop=stop)

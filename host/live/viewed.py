@@ -24,7 +24,6 @@ from host.errors import InputError
 from host.live.loop import StopRequest
 from host.live.session import LiveOutcome, LiveRequest, run_session
 
-BUILTIN = ("A", "B", "C")
 READY_TIMEOUT_S = 60.0  # the view's interpreter start + imports + window (a slow VM)
 CHILD_CHECK_CYCLES = 20
 LP_THREADS = 1
@@ -47,20 +46,6 @@ class ViewStats:
     latency_ms_p99: float | None = None
     samples: int = 0
     skipped: int = 0
-
-
-def environments(run_env: str) -> tuple[dict, str]:
-    """The environments the view can switch between (A, B, C and a run's own file) and the
-    name of the run's own (shown first)."""
-    from host.model import load_environment
-
-    envs = {}
-    own = run_env if run_env in BUILTIN else Path(run_env).name
-    if run_env not in BUILTIN:
-        envs[own] = load_environment(run_env)
-    for name in BUILTIN:
-        envs[name] = load_environment(name)
-    return envs, own
 
 
 def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (1280, 720),

@@ -260,6 +260,25 @@ def load_environment(spec: PathLike) -> Environment:
     )
 
 
+
+BUILTIN_ENVIRONMENTS = ("A", "B", "C")
+
+
+def environment_label(spec: str) -> str:
+    """How an environment given on the command line is shown: A/B/C, or the file's name."""
+    return spec if spec in BUILTIN_ENVIRONMENTS else Path(spec).name
+
+
+def load_environments(spec: str) -> tuple[dict[str, Environment], str]:
+    """The environments a window switches between: `spec`'s first when it is a file, then A, B
+    and C; and `spec`'s label (environment_label)."""
+    envs = {}
+    if spec not in BUILTIN_ENVIRONMENTS:
+        envs[environment_label(spec)] = load_environment(spec)
+    for name in BUILTIN_ENVIRONMENTS:
+        envs[name] = load_environment(name)
+    return envs, environment_label(spec)
+
 def load_motion(path: PathLike, arm: Arm) -> CosineMotion:
     """A cosine motion (eq. 25) for exactly the arm's moving joints, in their order, radians."""
     file, spec = load(path, MotionSpec)

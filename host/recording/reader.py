@@ -46,6 +46,13 @@ class Log:
     truncation: str  # why it is truncated ("" when not)
 
 
+def recorded_arm(metadata: dict[str, Any]):
+    """The arm a live log was recorded with (metadata.arm.path; the thesis arm without one)."""
+    from host.model import DEFAULT_ARM, load_arm
+
+    return load_arm((metadata.get("arm") or {}).get("path") or DEFAULT_ARM)
+
+
 def _header(path: Path, raw: bytes) -> dict[str, Any]:
     try:
         obj = json.loads(raw.decode("utf-8"))

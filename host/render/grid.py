@@ -56,6 +56,21 @@ def compose(tiles: np.ndarray, row_labels, col_labels) -> np.ndarray:
     return np.asarray(pil)
 
 
+def render_tiles(renderer, arm, frames: Frames, hud_env: str | None = None,
+                 on_tile: Callable[[], None] | None = None) -> np.ndarray:
+    """Every frame of `frames` rendered with `renderer` (an OffscreenRenderer) under one camera
+    fitted to the arm's range: (F, H, W, 3) uint8; with the HUD of environment `hud_env`."""
+    inst = frame_instances(arm, frames)
+    camera = renderer.camera(inst)
+    out = np.empty((len(frames), renderer.height, renderer.width, 3), dtype=np.uint8)
+    for i in range(len(frames)):
+        hud = frames.hud(arm, i, hud_env) if hud_env is not None else None
+        out[i] = renderer.frame(inst.frame(i), camera, hud)
+        if on_tile is not None:
+            on_tile()
+    return out
+
+
 def render_grid(arm, frames: Mapping[str, Frames], col_labels: Mapping[str, str] | None = None,
                 tile: tuple[int, int] = TILE, samples: int = 4,
                 on_tile: Callable[[], None] | None = None) -> np.ndarray:
@@ -71,12 +86,7 @@ def render_grid(arm, frames: Mapping[str, Frames], col_labels: Mapping[str, str]
     tiles = np.empty((times.size, len(names), tile[1], tile[0], 3), dtype=np.uint8)
     with OffscreenRenderer(tile[0], tile[1], samples=samples) as renderer:
         for j, name in enumerate(names):
-            inst = frame_instances(arm, frames[name])
-            camera = renderer.camera(inst)
-            for i in range(times.size):
-                tiles[i, j] = renderer.frame(inst.frame(i), camera)
-                if on_tile is not None:
-                    on_tile()
+            tiles[:, j] = render_tiles(renderer, arm, frames[name], on_tile=on_tile)
     labels = [(col_labels or {}).get(n, n) for n in names]
     return compose(tiles, [f"{round(t * 1000):d} ms" for t in times], labels)
 

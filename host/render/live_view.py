@@ -15,6 +15,7 @@ commanded pose, R camera, Esc/Q close (which stops the run).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -83,12 +84,11 @@ class LiveView:
         return frame_instances(self.arm, frames).frame(0), frames
 
     def hud_state(self, frames: Frames) -> HudState:
-        state = frames.hud(self.arm, 0, self.env)
-        return HudState(t=state.t if np.isfinite(state.t) else 0.0, source="live", env=self.env,
-                        muscle_names=state.muscle_names, activation=state.activation,
-                        joint_names=state.joint_names, torque=state.torque,
-                        notes=self.estimate.hud_notes()
-                        + (("run finished — Q to close",) if self.finished else ()))
+        state = frames.hud(self.arm, 0, self.env)  # source "live": the Frames say so
+        return dataclasses.replace(
+            state, t=state.t if np.isfinite(state.t) else 0.0,
+            notes=self.estimate.hud_notes()
+            + (("run finished — Q to close",) if self.finished else ()))
 
     def step(self) -> int:
         """One frame: drain, feed, draw, present. Returns the samples consumed."""
@@ -156,13 +156,14 @@ class LiveWindowViewer(Viewer):
     """A window around a LiveView: the keys and mouse of `myoarm view`, live."""
 
     def __init__(self, window, arm, estimate, feed, origin: float, env: str,
-                 hud: bool = True) -> None:  # noqa: D107 - Viewer's state is the LiveView's
+                 hud: bool = True, scene=None) -> None:
+        # not Viewer.__init__: the state (camera, environment, pause) is the LiveView's
         from host.render.scene import Scene
 
         self.window = window
         screen = _Screen(window)
-        self.view = LiveView(Scene(window.ctx), screen, window.swap_buffers, arm, estimate,
-                             feed, origin, env, hud, read=screen.read)
+        self.view = LiveView(scene or Scene(window.ctx), screen, window.swap_buffers, arm,
+                             estimate, feed, origin, env, hud, read=screen.read)
         self._title = ""
         window.key_event_func = self.on_key
         window.mouse_drag_event_func = self.on_drag
