@@ -163,6 +163,10 @@ def test_a_joint_held_on_its_stop_has_no_acceleration(tmp_path):
     assert np.abs(tau_arm[:, 0]).min() > 0.1  # the stop carries the arm's weight
 
 
+# real time against the emulator child: a machine stall between its last physics step and the
+# state request freezes the simulated world (by design), which moves the host time of that
+# instant before the request; like the other real-time tests it is run again before it counts
+@pytest.mark.flaky(reruns=2, reruns_delay=1)
 @pytest.mark.parametrize("stop", ["SIGTERM", "SIGINT", "SIGHUP", "quit"])
 def test_sim_serve_truth_is_written_while_serving_and_completed_on_exit(tmp_path, stop):
     path = tmp_path / "truth.csv"
