@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def wire_limit_hz(dof: int, baud: int) -> float:
-    from host.live.session import cycle_bytes
+    from myoarm.host.live.session import cycle_bytes
 
     return baud / (10 * cycle_bytes(dof))
 
@@ -51,14 +51,14 @@ def wire_limit_hz(dof: int, baud: int) -> float:
 def measure(baud: int, rate_hz: float | None, seconds: float,
             wire_fraction: float = 1.0) -> dict[str, Any]:
     """One live run against the emulator; rate None = wire_fraction of the wire-time limit."""
-    from host.bus.bus import open_bus
-    from host.bus.hardware import sim_hardware
-    from host.bus.servos import ArmServos
-    from host.bus.setup import apply_setup
-    from host.live.loop import LiveOptions, run_live
-    from host.live.session import DEFAULT_LIVE_MOTION
-    from host.model import DEFAULT_ARM, load_arm, load_motion
-    from host.recording.log import LogWriter
+    from myoarm.host.bus.bus import open_bus
+    from myoarm.host.bus.servos import ArmServos
+    from myoarm.host.bus.setup import apply_setup
+    from myoarm.host.config import DEFAULT_ARM, load_arm, load_motion
+    from myoarm.host.config.hardware import sim_hardware
+    from myoarm.host.live.loop import LiveOptions, run_live
+    from myoarm.host.live.session import DEFAULT_LIVE_MOTION
+    from myoarm.host.recording.log import LogWriter
 
     arm = load_arm(DEFAULT_ARM)
     hardware = sim_hardware(arm, baud=baud)

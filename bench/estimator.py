@@ -20,8 +20,7 @@ import time
 from typing import Any
 
 import numpy as np
-
-from host.cli.common import sample_count
+from myoarm.host.cli.common import sample_count
 
 DESCRIPTION = (
     "estimator throughput: batch ID + muscles, batch ID alone, Pinocchio's rnea per sample, "
@@ -76,7 +75,7 @@ def _best_time(fn: Any, repeats: int) -> tuple[float, Any]:
 
 
 def _motion_samples(motion: Any, n: int) -> tuple[np.ndarray, ...]:
-    from host.dynamics.motion import cosine_motion
+    from myoarm.host.dynamics.motion import cosine_motion
 
     t = np.linspace(0.0, motion.duration, n)
     q, qd, qdd = cosine_motion(motion, t)
@@ -86,8 +85,7 @@ def _motion_samples(motion: Any, n: int) -> tuple[np.ndarray, ...]:
 def _pinocchio(arm, env, q, qd, qdd, tau, repeats) -> dict[str, Any]:
     try:
         import pinocchio as pin
-
-        from bench.pinocchio_model import build_pinocchio_model, pinocchio_rnea_loop
+        from myoarm.bench.pinocchio_model import build_pinocchio_model, pinocchio_rnea_loop
     except ImportError as err:
         return {
             "pinocchio_samples_per_s": None,
@@ -116,7 +114,7 @@ def _pinocchio(arm, env, q, qd, qdd, tau, repeats) -> dict[str, Any]:
 
 
 def _stream(arm, env, motion, m: int) -> dict[str, Any]:
-    from host.muscles.estimator import StreamingEstimator, estimate
+    from myoarm.host.muscles.estimator import StreamingEstimator, estimate
 
     t, q, qd, qdd = _motion_samples(motion, m)
     est = StreamingEstimator(arm, env)
@@ -144,9 +142,15 @@ def _stream(arm, env, motion, m: int) -> dict[str, Any]:
 
 
 def measure(samples: int, stream_samples: int, repeats: int) -> dict[str, Any]:
-    from host.dynamics.rnea import inverse_dynamics
-    from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
-    from host.muscles.estimator import estimate
+    from myoarm.host.config import (
+        DEFAULT_ARM,
+        DEFAULT_MOTION,
+        load_arm,
+        load_environment,
+        load_motion,
+    )
+    from myoarm.host.dynamics.rnea import inverse_dynamics
+    from myoarm.host.muscles.estimator import estimate
 
     arm = load_arm(DEFAULT_ARM)
     env = load_environment("C")

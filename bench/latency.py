@@ -33,7 +33,7 @@ TARGETS = {"latency_ms_p99": 2 * 1000.0 / TARGET_FPS}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from host.cli.common import parse_size
+    from myoarm.host.cli.common import parse_size
 
     parser.add_argument("--size", metavar="WxH", type=parse_size, default=(1280, 720),
                         help="view size in pixels (default: 1280x720, the live window's)")
@@ -42,8 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
-    from host.live.session import LiveRequest
-    from host.live.viewed import run_viewed
+    from myoarm.host.live.session import LiveRequest
+    from myoarm.host.live.viewed import run_viewed
 
     view = args.view
     if view == "auto":
@@ -94,9 +94,9 @@ def view_alone(recorded: Path, tmp: Path, view: str, size: tuple[int, int]):
     import subprocess
     import time
 
-    from host.live.overlay import LogFollower
-    from host.live.viewed import ViewStats, start_view
-    from host.recording.log import LogWriter
+    from myoarm.host.live.overlay import LogFollower
+    from myoarm.host.live.viewed import ViewStats, start_view
+    from myoarm.host.recording.log import LogWriter
 
     follower = LogFollower(recorded)
     records = follower.poll()

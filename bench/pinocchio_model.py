@@ -14,8 +14,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
-from host.model.arm import Arm, Environment
+from myoarm.host.model.arm import Arm, Environment
 
 
 def _rot_x(angle: float) -> np.ndarray:

@@ -63,8 +63,7 @@ def _prepare(port, ph, ids) -> None:
 
 def measure_loop(baud: int, seconds: float) -> dict[str, Any]:
     from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite
-
-    from sim.process import SimProcess
+    from myoarm.sim.process import SimProcess
 
     ids = (1, 2)
     with SimProcess(["--baud", str(baud), "--env", "B", "--seed", "1"]) as sim:
@@ -113,8 +112,7 @@ def machine_stalls(seconds: float) -> dict[str, float]:
             "longest_stall_s": max(gaps, default=0.0)}
 def measure_realtime(seconds: float) -> float:
     from dynamixel_sdk import GroupSyncRead
-
-    from sim.process import SimProcess
+    from myoarm.sim.process import SimProcess
 
     with SimProcess(["--env", "B", "--seed", "1"]) as sim:
         port, ph = _open(sim.port, 1_000_000)

@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import struct
 
-from host.bus.profile import Item, Profile
-from host.bus.profiles import decode, encode, value_range
-from sim.interface import MotorCommand, MotorReadings
-from sim.protocol import ALERT, Err
+from myoarm.firmware_profiles import Item, Profile, decode, encode, value_range
+from myoarm.sim.interface import MotorCommand, MotorReadings
+from myoarm.sim.protocol import ALERT, Err
 
 TICKS_PER_REV = 4096
 EXTENDED_RANGE = 1_048_575  # Goal Position in extended / current-based position mode

@@ -18,9 +18,9 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 
-from host.bus.profiles import fast_read_min_firmware
-from sim.device import Servo
-from sim.protocol import (
+from myoarm.firmware_profiles import fast_read_min_firmware
+from myoarm.sim.device import Servo
+from myoarm.sim.protocol import (
     BROADCAST_ID,
     CrcError,
     Err,

@@ -39,9 +39,8 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
-
-from host.bus.profile import Profile
-from sim.interface import MotorCommand
+from myoarm.firmware_profiles import Profile
+from myoarm.sim.interface import MotorCommand
 
 TICKS_PER_REV = 4096
 TICKS_PER_RAD = TICKS_PER_REV / (2.0 * math.pi)

@@ -32,14 +32,13 @@ from operator import attrgetter
 
 import numba
 import numpy as np
-
-from host.bus.profile import Profile
-from host.dynamics.kinematics import joint_positions
-from host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
-from host.model.arm import Arm, Environment
-from sim import motor as mo
-from sim.interface import MotorCommand, MotorReadings
-from sim.motor import SensorNoise
+from myoarm.firmware_profiles import Profile
+from myoarm.host.dynamics.kinematics import joint_positions
+from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
+from myoarm.host.model.arm import Arm, Environment
+from myoarm.sim import motor as mo
+from myoarm.sim.interface import MotorCommand, MotorReadings
+from myoarm.sim.motor import SensorNoise
 
 __all__ = ["Plant", "SensorNoise", "ServoMount"]
 
@@ -372,7 +371,7 @@ class Plant:
         net = np.ascontiguousarray(tau_motor - friction)
         qdd = np.empty_like(q)
         tau_arm = np.empty_like(q)
-        from sim.true_dynamics import true_rows
+        from myoarm.sim.true_dynamics import true_rows
 
         true_rows(self._geom, self._env, self._moving, self._limits, q, qd, net, qdd, tau_arm)
         return tau_motor, qdd, tau_arm

@@ -26,8 +26,8 @@ import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from host.model.arm import Arm, Environment
-from sim.server import EmulatorServer, Faults, ServoSpec
+from myoarm.host.model.arm import Arm, Environment
+from myoarm.sim.server import EmulatorServer, Faults, ServoSpec
 
 CONTROL_POLL_S = 0.01
 
@@ -132,7 +132,7 @@ class _Control:
 
 
 def run(options: ServeOptions) -> int:
-    from sim.plant import SensorNoise
+    from myoarm.sim.plant import SensorNoise
 
     base = SensorNoise()
     noise = SensorNoise(**{f.name: getattr(base, f.name) * options.noise_scale
@@ -144,7 +144,7 @@ def run(options: ServeOptions) -> int:
         try:
             server.record_truth(options.truth)
         except OSError as err:
-            from host.errors import InputError
+            from myoarm.host.errors import InputError
 
             raise InputError(f"--truth {options.truth}: {err.strerror or err}") from None
     stop = {"flag": False}

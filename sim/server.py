@@ -21,14 +21,14 @@ import tty
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from host.bus.profiles import load_profile
-from host.model.arm import Arm, Environment
-from sim.device import Servo
-from sim.dispatch import ServoBus
-from sim.plant import Plant, SensorNoise
-from sim.protocol import PacketParser
-from sim.truth import TruthRecorder
-from sim.wire import WireSchedule, host_baud
+from myoarm.firmware_profiles import load_profile
+from myoarm.host.model.arm import Arm, Environment
+from myoarm.sim.device import Servo
+from myoarm.sim.dispatch import ServoBus
+from myoarm.sim.plant import Plant, SensorNoise
+from myoarm.sim.protocol import PacketParser
+from myoarm.sim.truth import TruthRecorder
+from myoarm.sim.wire import WireSchedule, host_baud
 
 SPIN_BELOW_S = 1e-3  # waits shorter than this spin instead of sleeping
 PHYSICS_GUARD_S = 1e-4  # no physics step starts when a reply is due sooner than this

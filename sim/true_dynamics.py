@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-
-from host.dynamics.rnea import rnea_sample
-from sim.plant import _mass, _solve
+from myoarm.host.dynamics.rnea import rnea_sample
+from myoarm.sim.plant import _mass, _solve
 
 _REST_RATE = 1e-2  # rad/s: a joint on its stop this slow is at rest there
 

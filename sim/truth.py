@@ -34,8 +34,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-
-from sim.plant import Plant
+from myoarm.sim.plant import Plant
 
 FLUSH_S = 0.1  # s of simulated time between writes, when the wire is idle
 MAX_UNWRITTEN_S = 0.4  # written then even with a reply waiting (crash tolerance ≤ 0.5 s)

@@ -2,8 +2,8 @@
 
 import math
 
-from host.model.arm import Arm, Joint, Link
-from sim.interface import MotorCommand
+from myoarm.host.model.arm import Arm, Joint, Link
+from myoarm.sim.interface import MotorCommand
 
 THESIS_LINK = (0.2, 0.03, 0.5)  # length m, radius m, mass kg (SPEC §8)
 

@@ -17,7 +17,7 @@ RENDER_SIZE = (320, 240)  # small frames keep the EGL tests fast (test_render's 
 @pytest.fixture(scope="module")
 def gl():
     """An OpenGL context can be made (EGL); skipped only where none exists and CI is unset."""
-    from host.render.offscreen import RenderError, create_context
+    from myoarm.host.render.offscreen import RenderError, create_context
 
     try:
         create_context().release()
@@ -30,7 +30,7 @@ def gl():
 @pytest.fixture(scope="module")
 def renderer():
     """An offscreen EGL renderer; skipped only where no OpenGL exists and CI is unset."""
-    from host.render.offscreen import OffscreenRenderer, RenderError
+    from myoarm.host.render.offscreen import OffscreenRenderer, RenderError
 
     try:
         r = OffscreenRenderer(*RENDER_SIZE)

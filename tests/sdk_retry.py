@@ -38,7 +38,7 @@ def expect(call: Callable[[], Any], want: int, attempts: int = ATTEMPTS) -> Any:
 
 def retry_timeouts(call: Callable[[], Any], attempts: int = ATTEMPTS) -> Any:
     """call() of the host driver, a CommTimeout (lost reply) retried; the last one raises."""
-    from host.bus.sdk import CommTimeout
+    from myoarm.host.bus.sdk import CommTimeout
 
     for k in range(attempts):
         try:

@@ -12,10 +12,8 @@ import time
 
 import pytest
 import serial
-from sdk_retry import retry_timeouts
-
-from host.bus.bus import SerialBus, SimBus, open_bus, parse_sim_url
-from host.bus.sdk import (
+from myoarm.host.bus.bus import SerialBus, SimBus, open_bus, parse_sim_url
+from myoarm.host.bus.sdk import (
     BusError,
     CommCorrupt,
     CommTimeout,
@@ -25,7 +23,8 @@ from host.bus.sdk import (
     port_open_error,
     sdk_supports_baud,
 )
-from sim.process import SimProcess
+from myoarm.sim.process import SimProcess
+from sdk_retry import retry_timeouts
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.

@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from host.io.estimate_csv import read_estimate_csv
-from host.model import DEFAULT_ARM, DEFAULT_MOTION
-from host.muscles.flags import MuscleFlag
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION
+from myoarm.host.io.estimate_csv import read_estimate_csv
+from myoarm.host.muscles.flags import MuscleFlag
 
 THESIS_HEADER = (
     "t,q_J1,q_J2,qd_J1,qd_J2,qdd_J1,qdd_J2,tau_J1,tau_J2,"
@@ -42,7 +41,7 @@ BENCH_KEYS = {
 def myoarm(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, COLUMNS="100")
     return subprocess.run(
-        [sys.executable, "-m", "host.cli.main", *args],
+        [sys.executable, "-m", "myoarm.host.cli.main", *args],
         cwd=cwd,
         env=env,
         capture_output=True,
@@ -206,7 +205,7 @@ def test_bench_estimator_last_line_is_json(tmp_path):
 
 
 def test_bench_without_pinocchio_reports_why(monkeypatch):
-    from bench import estimator
+    from myoarm.bench import estimator
 
     monkeypatch.setitem(sys.modules, "pinocchio", None)  # import pinocchio → ImportError
     result = estimator.measure(samples=2000, stream_samples=20, repeats=1)

@@ -15,25 +15,24 @@ import time
 import numpy as np
 import pytest
 from builders import motor_command
-
-from host.bus.profiles import load_profile
-from host.crosscheck import (
+from myoarm.firmware_profiles import load_profile
+from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment, load_motion
+from myoarm.host.crosscheck import (
     crosscheck_log,
     read_truth,
     rms_pct,
     servo_torque,
     write_crosscheck,
 )
-from host.dynamics.motion import cosine_motion
-from host.dynamics.rnea import inverse_dynamics
-from host.errors import InputError
-from host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_session
-from host.model import DEFAULT_ARM, load_arm, load_environment, load_motion
-from host.recording.log import LogWriter
-from host.recording.reader import read_log
-from sim.plant import Plant
-from sim.process import SimProcess
-from sim.truth import TruthRecorder, truth_columns
+from myoarm.host.dynamics.motion import cosine_motion
+from myoarm.host.dynamics.rnea import inverse_dynamics
+from myoarm.host.errors import InputError
+from myoarm.host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_session
+from myoarm.host.recording.log import LogWriter
+from myoarm.host.recording.reader import read_log
+from myoarm.sim.plant import Plant
+from myoarm.sim.process import SimProcess
+from myoarm.sim.truth import TruthRecorder, truth_columns
 
 ARM = load_arm(DEFAULT_ARM)
 ENV_B = load_environment("B")
@@ -202,7 +201,7 @@ def test_sim_serve_truth_is_written_while_serving_and_completed_on_exit(tmp_path
 
 
 def test_sim_serve_truth_to_an_unwritable_path_exits_2(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "host.cli.main", "sim", "serve", "--truth",
+    run = subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "sim", "serve", "--truth",
                           str(tmp_path / "no" / "such" / "dir.csv")],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2

@@ -5,8 +5,7 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from host.muscles import curves as c
+from myoarm.host.muscles import curves as c
 
 
 @pytest.mark.parametrize(("l", "expected"), [(0.5, 0.0), (1.0, 0.0), (1.5, 1.0), (2.0, 4.0)])

@@ -5,12 +5,11 @@ ServoBus. Group reads/writes and the SDK end to end: test_dispatch.py."""
 from __future__ import annotations
 
 import pytest
-
-from host.bus.profiles import load_profile
-from sim.device import Servo
-from sim.dispatch import Reply, ServoBus
-from sim.interface import MotorReadings
-from sim.protocol import (
+from myoarm.firmware_profiles import load_profile
+from myoarm.sim.device import Servo
+from myoarm.sim.dispatch import Reply, ServoBus
+from myoarm.sim.interface import MotorReadings
+from myoarm.sim.protocol import (
     ALERT,
     BROADCAST_ID,
     Err,

@@ -6,11 +6,9 @@ from __future__ import annotations
 import dataclasses
 
 import dynamixel_sdk as sdk
-from test_device import XM, make_bus, readings, send, u16, write
-
-from sim.device import Servo
-from sim.dispatch import ServoBus
-from sim.protocol import (
+from myoarm.sim.device import Servo
+from myoarm.sim.dispatch import ServoBus
+from myoarm.sim.protocol import (
     ALERT,
     BROADCAST_ID,
     Err,
@@ -19,6 +17,7 @@ from sim.protocol import (
     parse_fast_status,
     parse_status,
 )
+from test_device import XM, make_bus, readings, send, u16, write
 
 
 def three_servos():

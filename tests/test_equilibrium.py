@@ -5,10 +5,9 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from host.muscles import curves as c
-from host.muscles.activation import solve_activation
-from host.muscles.equilibrium import OK, RUPTURE, SLACK, loaded_geometry, passive_equilibrium
+from myoarm.host.muscles import curves as c
+from myoarm.host.muscles.activation import solve_activation
+from myoarm.host.muscles.equilibrium import OK, RUPTURE, SLACK, loaded_geometry, passive_equilibrium
 
 L0M = 0.07
 ALPHA0 = math.radians(25.0)

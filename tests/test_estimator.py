@@ -6,20 +6,13 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from host.dynamics.motion import cosine_motion
-from host.errors import InputError
-from host.model import (
-    DEFAULT_ARM,
-    DEFAULT_MOTION,
-    Environment,
-    load_arm,
-    load_environment,
-    load_motion,
-)
-from host.muscles import curves as c
-from host.muscles.estimator import EstimatorOptions, StreamingEstimator, estimate
-from host.muscles.flags import TORQUE_NOT_REPRODUCED, MuscleFlag
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.dynamics.motion import cosine_motion
+from myoarm.host.errors import InputError
+from myoarm.host.model import Environment
+from myoarm.host.muscles import curves as c
+from myoarm.host.muscles.estimator import EstimatorOptions, StreamingEstimator, estimate
+from myoarm.host.muscles.flags import TORQUE_NOT_REPRODUCED, MuscleFlag
 
 ARM = load_arm(DEFAULT_ARM)
 MOTION = load_motion(DEFAULT_MOTION, ARM)

@@ -6,12 +6,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-from host.dynamics.motion import cosine_motion
-from host.errors import InputError
-from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
-from host.muscles.estimator import estimate
-from host.recording.exchange import (
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.dynamics.motion import cosine_motion
+from myoarm.host.errors import InputError
+from myoarm.host.muscles.estimator import estimate
+from myoarm.host.recording.exchange import (
     angles_csv_columns,
     read_angles_csv,
     read_mot,

@@ -8,19 +8,18 @@ import re
 
 import numpy as np
 import pytest
-
-from host.bus.profiles import load_profile
-from host.dynamics.motion import cosine_motion, sample_times
-from host.dynamics.rnea import inverse_dynamics
-from host.live.feasibility import (
+from myoarm.firmware_profiles import load_profile
+from myoarm.host.config import CONFIG_DIR, DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment
+from myoarm.host.config import load_motion as _load_motion
+from myoarm.host.dynamics.motion import cosine_motion, sample_times
+from myoarm.host.dynamics.rnea import inverse_dynamics
+from myoarm.host.live.feasibility import (
     DEFAULT_MARGIN,
     MotionInfeasible,
     check_motion,
     require_feasible,
     rescale_duration,
 )
-from host.model import CONFIG_DIR, DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment
-from host.model import load_motion as _load_motion
 
 XM = ["XM430-W350", "XM430-W350"]
 SERVO_DEMO = CONFIG_DIR / "motion" / "servo-demo.toml"

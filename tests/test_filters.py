@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
-
-from host.dynamics.motion import motion_acceleration, motion_angle, motion_velocity
-from host.errors import InputError
-from host.recording.filters import (
+from myoarm.host.dynamics.motion import motion_acceleration, motion_angle, motion_velocity
+from myoarm.host.errors import InputError
+from myoarm.host.recording.filters import (
     MAX_GAP_S,
     POLYORDER,
     QUANTUM_RAD,

@@ -6,9 +6,15 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from host.bus.hardware import DEFAULT_HARDWARE, Hardware, JointServo, load_hardware, sim_hardware
-from host.model import DEFAULT_ARM, ConfigError, load_arm
+from myoarm.host.config import DEFAULT_ARM, load_arm
+from myoarm.host.config.hardware import (
+    DEFAULT_HARDWARE,
+    Hardware,
+    JointServo,
+    load_hardware,
+    sim_hardware,
+)
+from myoarm.host.errors import ConfigError
 
 BASE = """\
 port = "/dev/ttyUSB0"

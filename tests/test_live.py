@@ -13,18 +13,17 @@ import time
 import numpy as np
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+from myoarm.host.bus.bus import open_bus
+from myoarm.host.bus.servos import ArmServos
+from myoarm.host.config import DEFAULT_ARM, load_arm, load_motion
+from myoarm.host.config.hardware import sim_hardware
+from myoarm.host.errors import InputError
+from myoarm.host.live.feasibility import MotionInfeasible
+from myoarm.host.live.loop import LiveOptions, run_live
+from myoarm.host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_session
+from myoarm.host.recording.log import LogWriter, read_log
+from myoarm.sim.process import SimProcess
 from sdk_retry import expect
-
-from host.bus.bus import open_bus
-from host.bus.hardware import sim_hardware
-from host.bus.servos import ArmServos
-from host.errors import InputError
-from host.live.feasibility import MotionInfeasible
-from host.live.loop import LiveOptions, run_live
-from host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_session
-from host.model import DEFAULT_ARM, load_arm, load_motion
-from host.recording.log import LogWriter, read_log
-from sim.process import SimProcess
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
@@ -146,7 +145,8 @@ def test_a_pty_hangup_stops_the_run_and_keeps_the_log(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signals_turn_the_torque_off(tmp_path, sig):
     with SimProcess(["--noise", "0", "--seed", "4"]) as sim:
-        cmd = [sys.executable, "-m", "host.cli.main", "live", "--no-view", "--port", sim.port,
+        cmd = [sys.executable, "-m", "myoarm.host.cli.main", "live", "--no-view",
+               "--port", sim.port,
                "--duration", "10", "--log", str(tmp_path / "sig.jsonl")]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
@@ -195,7 +195,7 @@ def test_refusals_before_anything_moves(tmp_path):
 def test_model_mismatch_names_both_models(tmp_path):
     with SimProcess(["--servos", "1:XL430-W250,2:XM430-W350", "--noise", "0"]) as sim:
         proc = subprocess.run(
-            [sys.executable, "-m", "host.cli.main", "live", "--no-view", "--port", sim.port,
+            [sys.executable, "-m", "myoarm.host.cli.main", "live", "--no-view", "--port", sim.port,
              "--log", str(tmp_path / "m.jsonl")],
             capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     assert proc.returncode == 2, proc.stderr

@@ -24,14 +24,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from myoarm.host.live.follow import _view_inputs
+from myoarm.host.live.overlay import LiveEstimate, LogFollower, RunningRms, torque_per_unit
+from myoarm.host.live.session import LiveRequest
+from myoarm.host.live.viewed import run_viewed
+from myoarm.host.recording.log import LogWriter, read_log
+from myoarm.host.render.scene import BACKGROUND
 from test_view import _env, display  # noqa: F401 - the Xvfb fixture
-
-from host.live.follow import _view_inputs
-from host.live.overlay import LiveEstimate, LogFollower, RunningRms, torque_per_unit
-from host.live.session import LiveRequest
-from host.live.viewed import run_viewed
-from host.recording.log import LogWriter, read_log
-from host.render.scene import BACKGROUND
 
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)  # real time on a VM that stalls
 
@@ -85,8 +84,8 @@ def test_live_estimate_agrees_with_the_replay(tmp_path):
     """What the view computes (the log's records, fed one by one as the view feeds them)
     against `myoarm replay` of the same log. A run of its own (no view: fewer machine stalls
     to exclude; a rerun after a failure makes a new run)."""
-    from host.live.session import run_session
-    from host.replay.pipeline import load_source, replay
+    from myoarm.host.live.session import run_session
+    from myoarm.host.replay.pipeline import load_source, replay
 
     path = tmp_path / "live.jsonl"
     run_session(LiveRequest(log=path, sim_args=("--seed", "4")), io.StringIO())
@@ -134,7 +133,7 @@ def test_live_estimate_agrees_with_the_replay(tmp_path):
 def test_replay_of_the_live_log_writes_the_torque_cross_check(offscreen_run, tmp_path, capsys):
     """Issue 6 §4 on replay: the sim run recorded the emulator's truth beside its log; the
     replay compares the ID torque of the measured motion with it and with the servo current."""
-    from host.cli.main import main
+    from myoarm.host.cli.main import main
 
     _, _, tmp, _ = offscreen_run
     log = read_log(tmp / "live.jsonl")
@@ -215,7 +214,7 @@ def test_running_rms_window():
 
 
 def _live_cli(*args, env, timeout=180.0):
-    return subprocess.run([sys.executable, "-m", "host.cli.main", "live", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "live", *map(str, args)],
                           env=env, capture_output=True, text=True, timeout=timeout)
 
 
@@ -238,7 +237,7 @@ def test_a_signal_ends_the_windowed_run_and_its_window(display, tmp_path, sig): 
     """Ctrl-C (or SIGTERM) during a windowed run: torque off, the window goes, exit 130 — it
     does not wait for the user to close the window."""
     path = tmp_path / "s.jsonl"
-    proc = subprocess.Popen([sys.executable, "-m", "host.cli.main", "live", "--log", path,
+    proc = subprocess.Popen([sys.executable, "-m", "myoarm.host.cli.main", "live", "--log", path,
                              "--size", "320x240"], env=_env(DISPLAY=display),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -268,7 +267,7 @@ def _view_children() -> list[int]:
         except OSError:
             continue
         ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == me and b"host.live.follow" in cmd:
+        if ppid == me and b"myoarm.host.live.follow" in cmd:
             pids.append(int(entry.name))
     return pids
 
@@ -310,7 +309,7 @@ def test_demo_without_a_display_writes_video_sheet_and_log(tmp_path):
     import imageio_ffmpeg
     from PIL import Image
 
-    done = subprocess.run([sys.executable, "-m", "host.cli.main", "demo", "--out",
+    done = subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "demo", "--out",
                            tmp_path / "demo", "--size", "320x240"], env=_env(),
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
@@ -333,7 +332,7 @@ def test_demo_without_a_display_writes_video_sheet_and_log(tmp_path):
 
 
 def test_demo_with_a_display_shows_the_window_and_ends_by_itself(display, tmp_path):  # noqa: F811
-    done = subprocess.run([sys.executable, "-m", "host.cli.main", "demo", "--out",
+    done = subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "demo", "--out",
                            tmp_path / "demo", "--size", "320x240"], env=_env(DISPLAY=display),
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
@@ -345,7 +344,7 @@ def test_demo_with_a_display_shows_the_window_and_ends_by_itself(display, tmp_pa
 def test_demo_refused_in_c_leaves_nothing(tmp_path):
     """The servo-demo motion is beyond an XM430-W350 with env C's payload: refused before the
     emulator starts, one line, no output folder."""
-    done = subprocess.run([sys.executable, "-m", "host.cli.main", "demo", "--out",
+    done = subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "demo", "--out",
                            tmp_path / "demo", "--env", "C", "--no-window"], env=_env(),
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2

@@ -16,10 +16,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from host.cli.main import main
-from host.recording.export import csv_header, write_csv
-from host.recording.log import COLUMNS, FORMAT, LogFormatError, LogWriter, read_log
+from myoarm.host.cli.main import main
+from myoarm.host.recording.export import csv_header, write_csv
+from myoarm.host.recording.log import COLUMNS, FORMAT, LogFormatError, LogWriter, read_log
 
 JOINTS = ["J1", "J2"]
 CSV_HEADER = "t,cmd_q_J1,cmd_q_J2,q_J1,q_J2,qd_J1,qd_J2,cur_J1,cur_J2,missing"
@@ -163,7 +162,7 @@ def test_cut_at_every_byte_still_loads(tmp_path):
 
 WRITER = textwrap.dedent("""
     import sys
-    from host.recording.log import LogWriter
+    from myoarm.host.recording.log import LogWriter
     log = LogWriter(sys.argv[1], {"joints": ["J1", "J2"], "rate_hz": 200.0})
     k = 0
     while True:
@@ -324,7 +323,7 @@ def test_cli_errors_exit_2_with_one_line(tmp_path):
         (["log", str(cut), "--csv", str(tmp_path / "cut.csv")], "nothing to export"),
     ]
     for argv, needle in cases:
-        proc = subprocess.run([sys.executable, "-m", "host.cli.main", *argv],
+        proc = subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", *argv],
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2, (argv, proc.stderr)
         lines = proc.stderr.strip().splitlines()

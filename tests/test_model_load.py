@@ -7,17 +7,16 @@ import math
 import pickle
 
 import pytest
-
-from host.model import (
+from myoarm.host.config import (
     CONFIG_DIR,
     DEFAULT_ARM,
     DEFAULT_MOTION,
-    ConfigError,
     load_arm,
     load_environment,
     load_motion,
 )
-from host.muscles.paths import muscle_path
+from myoarm.host.errors import ConfigError
+from myoarm.host.muscles.paths import muscle_path
 
 ARM_TEXT = DEFAULT_ARM.read_text()
 MOTION_TEXT = DEFAULT_MOTION.read_text()
@@ -283,7 +282,7 @@ def test_missing_file(tmp_path):
 
 
 def test_unknown_environment_name():
-    with pytest.raises(ConfigError, match="environment: expected one of A, B, C"):
+    with pytest.raises(ConfigError, match=r"--env: expected a built-in environment \(A, B, C\)"):
         load_environment("D")
 
 

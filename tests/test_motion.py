@@ -8,16 +8,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from host.dynamics.motion import (
+from myoarm.host.config.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+from myoarm.host.dynamics.motion import (
     cosine_motion,
     motion_acceleration,
     motion_angle,
     motion_velocity,
     sample_times,
 )
-from host.model.arm import CosineMotion
-from host.model.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+from myoarm.host.model.arm import CosineMotion
 
 THESIS = CosineMotion(
     "thesis", 1.0, (math.radians(-70), math.radians(140)), (math.radians(140), math.radians(-140))

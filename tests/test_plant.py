@@ -8,11 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from builders import motor_command
-
-from host.bus.profile import Item, MotorFigures, Profile
-from host.model.load import DEFAULT_ARM, load_arm, load_environment
-from sim.motor import ACC_UNIT_TICKS, TICKS_PER_RAD, VEL_UNIT, VEL_UNIT_TICKS
-from sim.plant import Plant, SensorNoise
+from myoarm.firmware_profiles import Item, MotorFigures, Profile
+from myoarm.host.config.load import DEFAULT_ARM, load_arm, load_environment
+from myoarm.sim.motor import ACC_UNIT_TICKS, TICKS_PER_RAD, VEL_UNIT, VEL_UNIT_TICKS
+from myoarm.sim.plant import Plant, SensorNoise
 
 EXACT = SensorNoise(0.0, 0.0, 0.0)
 
@@ -32,7 +31,7 @@ def _item(name, address, size, default, unit="", si_unit="", si=None, signed=Fal
 
 def profile(model: str) -> Profile:
     try:
-        from host.bus.profiles import load_profile
+        from myoarm.firmware_profiles import load_profile
     except ImportError:
         pass
     else:

@@ -7,8 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
-
-from host.bus.profiles import (
+from myoarm.firmware_profiles import (
     PROFILE_DIR,
     decode,
     encode,
@@ -20,7 +19,7 @@ from host.bus.profiles import (
     to_si,
     value_range,
 )
-from host.model.errors import ConfigError
+from myoarm.host.errors import ConfigError
 
 MODELS = ["XL330-M288", "XL430-W250", "XM430-W350"]
 RPM = 2 * math.pi / 60

@@ -9,8 +9,7 @@ import pytest
 from dynamixel_sdk import Protocol2PacketHandler
 from hypothesis import given
 from hypothesis import strategies as st
-
-from sim.protocol import (
+from myoarm.sim.protocol import (
     BROADCAST_ID,
     CrcError,
     Inst,

@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from host.dynamics.kinematics import joint_positions
-from host.dynamics.motion import cosine_motion, sample_times
-from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
-from host.muscles.estimator import estimate
-from host.muscles.shape import belly_radii
-from host.render import geometry
-from host.render.geometry import BONE_COLOUR, NO_STATE_COLOUR, build_instances
-from host.render.offscreen import OffscreenRenderer, RenderError
-from host.render.scene import BACKGROUND
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.dynamics.kinematics import joint_positions
+from myoarm.host.dynamics.motion import cosine_motion, sample_times
+from myoarm.host.muscles.estimator import estimate
+from myoarm.host.muscles.shape import belly_radii
+from myoarm.host.render import geometry
+from myoarm.host.render.geometry import BONE_COLOUR, NO_STATE_COLOUR, build_instances
+from myoarm.host.render.offscreen import OffscreenRenderer, RenderError
+from myoarm.host.render.scene import BACKGROUND
 
 W, H = 320, 240
 

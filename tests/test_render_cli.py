@@ -10,14 +10,13 @@ import json
 
 import numpy as np
 import pytest
+from myoarm.host.cli.main import main
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.dynamics.motion import cosine_motion
+from myoarm.host.recording.log import LogWriter, read_log
+from myoarm.host.render import grid
+from myoarm.host.render.frames import frame_instances, frames_from_log, frames_from_motion, nearest
 from PIL import Image
-
-from host.cli.main import main
-from host.dynamics.motion import cosine_motion
-from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
-from host.recording.log import LogWriter, read_log
-from host.render import grid
-from host.render.frames import frame_instances, frames_from_log, frames_from_motion, nearest
 
 SIZE = (160, 120)
 

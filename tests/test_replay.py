@@ -19,18 +19,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PIL import Image
-
-from host.cli.main import main
-from host.dynamics.motion import cosine_motion
-from host.errors import InputError
-from host.io.estimate_csv import estimate_columns, read_estimate_csv
-from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
-from host.muscles.estimator import estimate
-from host.recording.exchange import sto_columns
-from host.recording.filters import QUANTUM_RAD
-from host.recording.log import LogWriter
-from host.replay.pipeline import (
+from myoarm.host.cli.main import main
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.dynamics.motion import cosine_motion
+from myoarm.host.errors import InputError
+from myoarm.host.io.estimate_csv import estimate_columns, read_estimate_csv
+from myoarm.host.muscles.estimator import estimate
+from myoarm.host.recording.exchange import sto_columns
+from myoarm.host.recording.filters import QUANTUM_RAD
+from myoarm.host.recording.log import LogWriter
+from myoarm.host.replay.pipeline import (
     MAX_RATE_HZ,
     choose_rate,
     estimate_with_gaps,
@@ -38,6 +36,7 @@ from host.replay.pipeline import (
     offline_motion,
     replay,
 )
+from PIL import Image
 
 ARM = load_arm(DEFAULT_ARM)
 MOTION = load_motion(DEFAULT_MOTION, ARM)
@@ -289,7 +288,7 @@ def test_replay_out_renders_frames(gl, files, tmp_path, capsys):
 
 
 def test_view_without_a_display_says_so(files, tmp_path, monkeypatch, capsys):
-    from host.cli.replay import replay_animation
+    from myoarm.host.cli.replay import replay_animation
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

@@ -11,11 +11,10 @@ import pytest
 from builders import thesis_arm
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from bench.pinocchio_model import build_pinocchio_model
-from host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
-from host.model.arm import Arm, Environment, Joint, Link
-from host.model.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+from myoarm.bench.pinocchio_model import build_pinocchio_model
+from myoarm.host.config.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
+from myoarm.host.model.arm import Arm, Environment, Joint, Link
 
 RTOL = 1e-9
 ENVS = {
@@ -91,7 +90,7 @@ def test_thesis_arm_random_states(env):
 
 @pytest.mark.parametrize("env", ENVS.values(), ids=ENVS.keys())
 def test_thesis_motion(env):
-    from host.dynamics.motion import cosine_motion, sample_times
+    from myoarm.host.dynamics.motion import cosine_motion, sample_times
 
     arm = load_arm(DEFAULT_ARM)
     motion = load_motion(DEFAULT_MOTION, arm)

@@ -9,10 +9,9 @@ import pytest
 from builders import thesis_arm
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from host.dynamics.kinematics import joint_positions, link_angles
-from host.dynamics.rnea import inverse_dynamics
-from host.model.arm import Arm, Environment, Joint, Link
+from myoarm.host.dynamics.kinematics import joint_positions, link_angles
+from myoarm.host.dynamics.rnea import inverse_dynamics
+from myoarm.host.model.arm import Arm, Environment, Joint, Link
 
 G = 9.8
 L, R, M = 0.2, 0.03, 0.5  # the thesis links

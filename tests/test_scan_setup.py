@@ -10,19 +10,18 @@ import subprocess
 import sys
 from pathlib import Path
 
+import myoarm.host.bus.scan as scan_module
 import pytest
+from myoarm.host.bus.bus import open_bus
+from myoarm.host.bus.scan import Found, default_bauds, scan
+from myoarm.host.bus.sdk import StatusError
+from myoarm.host.bus.servos import ArmServos
+from myoarm.host.bus.setup import Change, apply_setup, plan_setup
+from myoarm.host.cli.main import main
+from myoarm.host.config import DEFAULT_ARM, load_arm
+from myoarm.host.config.hardware import DEFAULT_HARDWARE, sim_hardware
+from myoarm.sim.process import SimProcess
 from sdk_retry import retry_timeouts
-
-import host.bus.scan as scan_module
-from host.bus.bus import open_bus
-from host.bus.hardware import DEFAULT_HARDWARE, sim_hardware
-from host.bus.scan import Found, default_bauds, scan
-from host.bus.sdk import StatusError
-from host.bus.servos import ArmServos
-from host.bus.setup import Change, apply_setup, plan_setup
-from host.cli.main import main
-from host.model import DEFAULT_ARM, load_arm
-from sim.process import SimProcess
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
@@ -37,7 +36,7 @@ BAUD, RETURN_DELAY, OPERATING_MODE, SHUTDOWN, GOAL = 8, 9, 11, 63, 116
 ok = retry_timeouts
 
 def myoarm(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "host.cli.main", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", *args], cwd=ROOT,
                           env=dict(os.environ, COLUMNS="120"), capture_output=True, text=True,
                           timeout=timeout)
 
@@ -83,7 +82,7 @@ def test_scan_finds_both_servos_then_after_a_baud_change():
 def test_scan_falls_back_to_one_by_one(monkeypatch):
     monkeypatch.setattr(scan_module, "MAX_ID", 5)  # IDs 0…5 keep the test short
     with SimProcess(["--noise", "0"]) as sim:
-        monkeypatch.setattr("host.bus.sdk.SdkPort.broadcast_ping", lambda self: {})
+        monkeypatch.setattr("myoarm.host.bus.sdk.SdkPort.broadcast_ping", lambda self: {})
         events, progress = [], []
         found = scan(sim.port, [1_000_000], on_event=events.append,
                      on_progress=lambda *a: progress.append(a))

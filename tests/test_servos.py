@@ -11,20 +11,19 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from sdk_retry import retry_timeouts
-
-from host.bus.bus import SimBus, open_bus
-from host.bus.hardware import sim_hardware
-from host.bus.profiles import load_profile
-from host.bus.sdk import CommCorrupt, CommTimeout
-from host.bus.servos import (
+from myoarm.firmware_profiles import load_profile
+from myoarm.host.bus.bus import SimBus, open_bus
+from myoarm.host.bus.sdk import CommCorrupt, CommTimeout
+from myoarm.host.bus.servos import (
     ArmServos,
     LimitError,
     ModelMismatch,
     fast_read_min_firmware,
     latency_timer_warning,
 )
-from host.model import DEFAULT_ARM, load_arm
+from myoarm.host.config import DEFAULT_ARM, load_arm
+from myoarm.host.config.hardware import sim_hardware
+from sdk_retry import retry_timeouts
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
@@ -232,7 +231,7 @@ def test_goals_and_read_state_follow_the_emulator(bus, servos):
 def test_prepared_sync_write_packets_are_protocol_packets(bus):
     """The live loop's prepared SYNC_WRITE packets, against the emulator's own encoder (a
     separate implementation of Protocol 2.0), byte stuffing included."""
-    from sim.protocol import instruction_packet
+    from myoarm.sim.protocol import instruction_packet
 
     for values in ({1: b"\x00\x08\x00\x00", 2: b"\x10\x0c\x00\x00"},
                    {1: b"\xff\xff\xfd\x00", 2: b"\x00\x00\x00\x00"}):  # needs stuffing

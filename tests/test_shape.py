@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from host.muscles import shape
+from myoarm.host.muscles import shape
 
 
 def test_thesis_muscle_rest_shape():

@@ -9,14 +9,13 @@ import subprocess
 import sys
 
 import pytest
-
-from sim.process import SimProcess
+from myoarm.sim.process import SimProcess
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 
-SERVE = [sys.executable, "-m", "host.cli.main", "sim", "serve"]
+SERVE = [sys.executable, "-m", "myoarm.host.cli.main", "sim", "serve"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

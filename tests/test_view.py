@@ -13,14 +13,13 @@ import sys
 
 import numpy as np
 import pytest
-
-from host.dynamics.kinematics import joint_positions
-from host.dynamics.motion import cosine_motion, sample_times
-from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
-from host.muscles.estimator import estimate
-from host.render import geometry
-from host.render.geometry import BONE_COLOUR, build_instances
-from host.render.scene import BACKGROUND, Camera
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.dynamics.kinematics import joint_positions
+from myoarm.host.dynamics.motion import cosine_motion, sample_times
+from myoarm.host.muscles.estimator import estimate
+from myoarm.host.render import geometry
+from myoarm.host.render.geometry import BONE_COLOUR, build_instances
+from myoarm.host.render.scene import BACKGROUND, Camera
 
 W, H = 320, 240
 T_SHOT = 0.6
@@ -35,7 +34,7 @@ def _env(**extra) -> dict:
 
 
 def view(*args, env: dict, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "host.cli.main", "view", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "view", *map(str, args)],
                           env=env, capture_output=True, text=True, timeout=timeout)
 
 
@@ -148,7 +147,7 @@ def test_time_outside_the_motion_is_a_user_error():
 
 def test_keys_and_mouse_drive_the_viewer(display, monkeypatch, arm):
     """In-process: the handlers switch environment, pause, step, orbit, zoom, pan, reset."""
-    from host.render.window import Viewer, build_animation, open_window
+    from myoarm.host.render.window import Viewer, build_animation, open_window
 
     monkeypatch.setenv("DISPLAY", display)
     motion = load_motion(DEFAULT_MOTION, arm)

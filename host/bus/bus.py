@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 from typing import Literal
 from urllib.parse import parse_qsl
 
-from host.bus.sdk import SdkPort, SyncResult
+from myoarm.host.bus.sdk import SdkPort, SyncResult
 
 URL_FORMS = "'sim', 'sim:?KEY=VALUE&…' or a device path such as /dev/ttyUSB0"
 # Query keys of a sim: URL → `myoarm sim serve` options (repeatable ones may appear twice).
@@ -116,7 +116,7 @@ class SimBus(SerialBus):
     kind = "sim"
 
     def __init__(self, serve_args: Sequence[str] = (), baud: int = 1_000_000) -> None:
-        from sim.process import SimProcess
+        from myoarm.sim.process import SimProcess
 
         self.sim = SimProcess([*serve_args, "--baud", str(baud)])
         try:

@@ -10,9 +10,9 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from host.bus.bus import open_bus
-from host.bus.profiles import decode, known_models, load_profile, profile_by_number
-from host.bus.sdk import MAX_ID, CommCorrupt, CommTimeout, StatusError, sdk_supports_baud
+from myoarm.firmware_profiles import decode, known_models, load_profile, profile_by_number
+from myoarm.host.bus.bus import open_bus
+from myoarm.host.bus.sdk import MAX_ID, CommCorrupt, CommTimeout, StatusError, sdk_supports_baud
 
 BROADCAST_TRIES = 2
 

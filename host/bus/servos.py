@@ -22,8 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
-
-from host.bus.profiles import (
+from myoarm.firmware_profiles import (
     decode,
     encode,
     fast_read_min_firmware,
@@ -32,11 +31,11 @@ from host.bus.profiles import (
     torque_factors,
     value_range,
 )
-from host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError
+from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError
 
 if TYPE_CHECKING:
-    from host.bus.bus import Bus
-    from host.bus.hardware import Hardware
+    from myoarm.host.bus.bus import Bus
+    from myoarm.host.config.hardware import Hardware
 
 T = TypeVar("T")
 RETRY_WINDOW_S = 0.3  # setup and connect retry lost replies for at least this long

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from host.bus.sdk import BusError
-from host.bus.servos import ArmServos
+from myoarm.host.bus.sdk import BusError
+from myoarm.host.bus.servos import ArmServos
 
 POSITION_MODE = 3
 

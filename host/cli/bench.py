@@ -17,15 +17,15 @@ import json
 import sys
 from types import ModuleType
 
-from host.cli.common import HelpFormatter
+from myoarm.host.cli.common import HelpFormatter
 
 # NAME → importable module implementing it
 BENCHES: dict[str, str] = {
-    "estimator": "bench.estimator",
-    "sim": "bench.sim",
-    "bus": "bench.bus",
-    "render": "bench.render",
-    "latency": "bench.latency",
+    "estimator": "myoarm.bench.estimator",
+    "sim": "myoarm.bench.sim",
+    "bus": "myoarm.bench.bus",
+    "render": "myoarm.bench.render",
+    "latency": "myoarm.bench.latency",
 }
 
 

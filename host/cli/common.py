@@ -41,7 +41,7 @@ class HelpFormatter(argparse.HelpFormatter):
 
 def flag_lines() -> list[str]:
     """The MuscleFlag bits, one line each, for --help."""
-    from host.muscles.flags import describe_flags
+    from myoarm.host.muscles.flags import describe_flags
 
     return describe_flags().splitlines()
 
@@ -128,8 +128,8 @@ class Inputs:
 
 def load_inputs(args: argparse.Namespace) -> Inputs:
     """Load --arm and --motion (ConfigError / OSError propagate) and check the sample count."""
-    from host.errors import InputError
-    from host.model import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+    from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+    from myoarm.host.errors import InputError
 
     arm = load_arm(args.arm if args.arm is not None else DEFAULT_ARM)
     motion = load_motion(args.motion if args.motion is not None else DEFAULT_MOTION, arm)
@@ -144,8 +144,8 @@ def load_inputs(args: argparse.Namespace) -> Inputs:
 
 def run_estimator(inputs: Inputs, env: Any) -> Any:
     """Sample the motion, run the estimator, return its MuscleStates."""
-    from host.dynamics.motion import cosine_motion, sample_times
-    from host.muscles.estimator import EstimatorOptions, estimate
+    from myoarm.host.dynamics.motion import cosine_motion, sample_times
+    from myoarm.host.muscles.estimator import EstimatorOptions, estimate
 
     t = sample_times(inputs.motion.duration, inputs.rate)
     q, qd, qdd = cosine_motion(inputs.motion, t)

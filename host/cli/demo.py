@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
+from myoarm.host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,10 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.errors import InputError
-    from host.live.demo import run_demo
-    from host.live.viewed import ViewError
-    from host.render.offscreen import RenderError
+    from myoarm.host.errors import InputError
+    from myoarm.host.live.demo import run_demo
+    from myoarm.host.live.viewed import ViewError
+    from myoarm.host.render.offscreen import RenderError
 
     if args.window is not True and (args.size[0] % 2 or args.size[1] % 2):
         raise InputError(f"--size: the video needs an even width and height, got "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from host.cli.common import (
+from myoarm.host.cli.common import (
     HelpFormatter,
     add_model_arguments,
     check_output_file,
@@ -67,8 +67,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.io.estimate_csv import write_estimate_csv
-    from host.model import load_environment
+    from myoarm.host.config import load_environment
+    from myoarm.host.io.estimate_csv import write_estimate_csv
 
     check_output_file(args.out)
     inputs = load_inputs(args)

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
+from myoarm.host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
 
 EXIT_INTERRUPTED = 130
 EXIT_RUN_FAILED = 1
@@ -95,7 +95,7 @@ def default_log_path() -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.live.session import LiveRequest, run_session
+    from myoarm.host.live.session import LiveRequest, run_session
 
     request = LiveRequest(
         hardware=args.hardware, port=args.port,
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_view:
         outcome = run_session(request, out=sys.stdout)
     else:
-        from host.live.viewed import ViewError, run_viewed
+        from myoarm.host.live.viewed import ViewError, run_viewed
 
         try:
             outcome, stats = run_viewed(request, sys.stdout, size=args.size, hud=args.hud,

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.cli.common import PROG, HelpFormatter, check_output_file
+from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file
 
 EPILOG = """\
 LOG is a myoarm-log/1 file (JSON Lines) as `myoarm live` writes it; a log cut short by a
@@ -44,9 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.errors import InputError
-    from host.recording.export import describe, write_csv
-    from host.recording.log import read_log
+    from myoarm.host.errors import InputError
+    from myoarm.host.recording.export import describe, write_csv
+    from myoarm.host.recording.log import read_log
 
     if args.csv is not None:
         check_output_file(args.csv)

@@ -13,7 +13,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from host.cli import (
+from myoarm.host.cli import (
     bench,
     demo,
     estimate,
@@ -27,7 +27,7 @@ from host.cli import (
     sim,
     view,
 )
-from host.cli.common import PROG, OneLineArgumentParser, one_line
+from myoarm.host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
 SUBCOMMANDS = (demo, estimate, paper, render, live, log, scan, setup_servos, sim, bench, view,
@@ -52,11 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    from host.bus.sdk import BusError
-    from host.bus.servos import LimitError
-    from host.errors import InputError
-    from host.model import ConfigError
-    from sim.process import SimProcessError
+    from myoarm.host.bus.sdk import BusError
+    from myoarm.host.bus.servos import LimitError
+    from myoarm.host.errors import ConfigError, InputError
+    from myoarm.sim.process import SimProcessError
 
     # BusError: PortError (no port, permission, hang-up), ModelMismatch, a servo that never
     # answers; LimitError: a command outside a joint's limits; SimProcessError: the emulator

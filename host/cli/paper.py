@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from host.cli.common import (
+from myoarm.host.cli.common import (
     add_model_arguments,
     check_output_dir,
     load_inputs,
@@ -48,12 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from myoarm.host.config import load_environment
+    from myoarm.host.io.estimate_csv import write_estimate_csv
+    from myoarm.host.io.figures import figure_paths, write_figures
+    from myoarm.host.io.summary import paper_summary, write_json
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    from host.io.estimate_csv import write_estimate_csv
-    from host.io.figures import figure_paths, write_figures
-    from host.io.summary import paper_summary, write_json
-    from host.model import load_environment
 
     out: Path = args.out
     check_output_dir(out)
@@ -105,9 +104,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _frames_grid(out: Path, arm, results, labels, progress) -> tuple[Path | None, str]:
     """Render frames_A_B_C.png (thesis Fig. 5.4/5.5); (None, why) when there is no OpenGL."""
-    from host.render.frames import frames_from_states
-    from host.render.grid import GRID_TIMES, render_grid, write_grid
-    from host.render.offscreen import RenderError
+    from myoarm.host.render.frames import frames_from_states
+    from myoarm.host.render.grid import GRID_TIMES, render_grid, write_grid
+    from myoarm.host.render.offscreen import RenderError
 
     frames = {name: frames_from_states(states, GRID_TIMES) for name, states in results.items()}
     task = progress.add_task("frames grid", total=len(GRID_TIMES) * len(frames), item="")

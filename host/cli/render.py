@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from host.cli.common import (
+from myoarm.host.cli.common import (
     HelpFormatter,
     add_model_arguments,
     check_output_dir,
@@ -66,8 +66,7 @@ def positive_fps(text: str) -> float:
 def frame_times(start, stop, step, duration: float):
     """START, START + STEP, … up to STOP inclusive (defaults 0 and the duration)."""
     import numpy as np
-
-    from host.errors import InputError
+    from myoarm.host.errors import InputError
 
     start = 0.0 if start is None else start
     stop = duration if stop is None else stop
@@ -120,12 +119,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.cli.common import load_inputs
-    from host.errors import InputError
-    from host.model import load_environment
-    from host.muscles.estimator import EstimatorOptions
-    from host.render.frames import frames_from_log, frames_from_motion, log_span
-    from host.render.output import render_frames
+    from myoarm.host.cli.common import load_inputs
+    from myoarm.host.config import load_environment
+    from myoarm.host.errors import InputError
+    from myoarm.host.muscles.estimator import EstimatorOptions
+    from myoarm.host.render.frames import frames_from_log, frames_from_motion, log_span
+    from myoarm.host.render.output import render_frames
 
     check_output_dir(args.out)
     width, height = args.size
@@ -142,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     options = EstimatorOptions(force_velocity=args.force_velocity)
     start, stop, step = args.times
     if args.log is not None:
-        from host.recording.log import read_log
+        from myoarm.host.recording.log import read_log
 
         log = read_log(args.log)
         first, last = log_span(log)

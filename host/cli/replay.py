@@ -6,14 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.cli.common import (
+from myoarm.host.cli.common import (
     PROG,
     HelpFormatter,
     check_output_dir,
     check_output_file,
     parse_size,
 )
-from host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
+from myoarm.host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
 
 FALLBACK_ENV = "B"
 DEFAULT_SIZE = (1280, 720)
@@ -99,19 +99,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 def default_env(source) -> str:
     """The log's own environment when its metadata names A, B or C, else FALLBACK_ENV."""
     name = getattr(source, "environment", None)
-    from host.model import BUILTIN_ENVIRONMENTS
+    from myoarm.host.config import BUILTIN_ENVIRONMENTS
 
     return name if name in BUILTIN_ENVIRONMENTS else FALLBACK_ENV
 
 
 def env_label(spec: str) -> str:
-    from host.model import environment_label
+    from myoarm.host.config import environment_label
 
     return environment_label(spec)
 
 
 def _check_arguments(args: argparse.Namespace) -> None:
-    from host.errors import InputError
+    from myoarm.host.errors import InputError
 
     if not (args.view or args.out or args.csv or args.sto):
         raise InputError("nothing to do: give one of --view, --out DIR or --csv FILE "
@@ -140,8 +140,8 @@ def _check_arguments(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.model import DEFAULT_ARM, load_arm, load_environment
-    from host.replay.pipeline import load_source, replay
+    from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
+    from myoarm.host.replay.pipeline import load_source, replay
 
     _check_arguments(args)
     arm = load_arm(args.arm if args.arm is not None else DEFAULT_ARM)
@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
         written += render_replay(arm, states, extras, args.out, args.times, args.size,
                                  args.video, env_label(spec))
     if args.csv is not None:
-        from host.io.estimate_csv import write_estimate_csv
+        from myoarm.host.io.estimate_csv import write_estimate_csv
 
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         written.append(write_estimate_csv(args.csv, arm, states))
@@ -183,8 +183,8 @@ def torque_check_dir(args: argparse.Namespace) -> Path | None:
 def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
     """The torque cross-check of a replayed log (host.crosscheck): <log stem>-torque.csv/.png/
     .json — against the emulator's truth when the log names one (sim runs record it)."""
-    from host.crosscheck import crosscheck_log, read_truth, write_crosscheck
-    from host.errors import InputError
+    from myoarm.host.crosscheck import crosscheck_log, read_truth, write_crosscheck
+    from myoarm.host.errors import InputError
 
     truth = None
     name = log.metadata.get("emulator_truth")
@@ -210,7 +210,7 @@ def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
 
 
 def _write_sto(path: Path, arm, states) -> Path:
-    from host.recording.exchange import write_sto
+    from myoarm.host.recording.exchange import write_sto
 
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_sto(path, arm, states)
@@ -219,8 +219,8 @@ def _write_sto(path: Path, arm, states) -> Path:
 def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
                   env_name: str) -> list[Path]:
     """Render the replay's frames at --times into out/frame_<ms>.png (and the MP4)."""
-    from host.errors import InputError
-    from host.render.frames import frames_from_replay, log_span
+    from myoarm.host.errors import InputError
+    from myoarm.host.render.frames import frames_from_replay, log_span
 
     start, stop, step = times_arg if times_arg is not None else (None, None, DEFAULT_STEP)
     times = frame_times(start, stop, step, log_span(extras.source)[1])
@@ -229,7 +229,7 @@ def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
         raise InputError("--times: two frames fall on the same millisecond")
     frames = frames_from_replay(states, extras, times)
     fps = min(MAX_FPS, max(1.0, 1.0 / step))
-    from host.render.output import render_frames
+    from myoarm.host.render.output import render_frames
 
     return render_frames(arm, frames, names, out, size or DEFAULT_SIZE, video_path, fps,
                          env_name)
@@ -240,8 +240,8 @@ def replay_animation(arm, source, spec: str):
     (host.render.window.build_log_animation); no ghost unless the source is a log."""
     import dataclasses
 
-    from host.model import load_environments
-    from host.render.window import build_log_animation
+    from myoarm.host.config import load_environments
+    from myoarm.host.render.window import build_log_animation
 
     envs, _ = load_environments(spec)
     animation = build_log_animation(arm, source, envs)
@@ -255,7 +255,7 @@ def view_replay(arm, source, spec: str, size: tuple[int, int], states, sto: Path
     loop until the window closes."""
     import sys
 
-    from host.render.window import Viewer, WindowError, open_window
+    from myoarm.host.render.window import Viewer, WindowError, open_window
 
     animation = replay_animation(arm, source, spec)
     try:

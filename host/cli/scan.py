@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host.cli.common import HelpFormatter
+from myoarm.host.cli.common import HelpFormatter
 
 
 def baud_rate(text: str) -> int:
@@ -44,12 +44,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from myoarm.host.bus.scan import scan
+    from myoarm.host.cli.common import stderr_console
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
     from rich.table import Table
-
-    from host.bus.scan import scan
-    from host.cli.common import stderr_console
 
     err = stderr_console()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

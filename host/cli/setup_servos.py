@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.cli.common import HelpFormatter
+from myoarm.host.cli.common import HelpFormatter
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,15 +35,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from myoarm.host.bus.bus import open_bus
+    from myoarm.host.bus.servos import ArmServos
+    from myoarm.host.bus.setup import apply_setup, plan_setup
+    from myoarm.host.cli.common import stderr_console
+    from myoarm.host.config import DEFAULT_ARM, load_arm
+    from myoarm.host.config.hardware import load_hardware
     from rich.console import Console
     from rich.table import Table
-
-    from host.bus.bus import open_bus
-    from host.bus.hardware import load_hardware
-    from host.bus.servos import ArmServos
-    from host.bus.setup import apply_setup, plan_setup
-    from host.cli.common import stderr_console
-    from host.model import DEFAULT_ARM, load_arm
 
     arm = load_arm(args.arm or DEFAULT_ARM)
     hardware = load_hardware(args.hardware, arm).with_port(args.port)

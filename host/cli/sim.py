@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from host.cli.common import HelpFormatter
+from myoarm.host.cli.common import HelpFormatter
 
 DEFAULT_SERVOS = "1:XM430-W350,2:XM430-W350"
 
@@ -66,12 +66,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.bus.profiles import load_profile
-    from host.errors import InputError
-    from host.model import DEFAULT_ARM, load_arm, load_environment
-    from sim.serve import ServeOptions, parse_servos
-    from sim.serve import run as serve_run
-    from sim.server import Faults
+    from myoarm.firmware_profiles import load_profile
+    from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
+    from myoarm.host.errors import InputError
+    from myoarm.sim.serve import ServeOptions, parse_servos
+    from myoarm.sim.serve import run as serve_run
+    from myoarm.sim.server import Faults
 
     for name, value in (("--drop", args.drop), ("--corrupt", args.corrupt)):
         if not 0.0 <= value <= 1.0:

@@ -7,7 +7,13 @@ import os
 import sys
 from pathlib import Path
 
-from host.cli.common import PROG, HelpFormatter, add_model_arguments, check_output_file, parse_size
+from myoarm.host.cli.common import (
+    PROG,
+    HelpFormatter,
+    add_model_arguments,
+    check_output_file,
+    parse_size,
+)
 
 EPILOG = """\
 Keys:   space pause/resume · right/left step 10 ms when paused · 1/2/3 (or A/B/C)
@@ -66,10 +72,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.cli.common import load_inputs
-    from host.errors import InputError
-    from host.model import load_environments
-    from host.render.window import (
+    from myoarm.host.cli.common import load_inputs
+    from myoarm.host.config import load_environments
+    from myoarm.host.errors import InputError
+    from myoarm.host.render.window import (
         Viewer,
         WindowError,
         build_animation,
@@ -84,8 +90,8 @@ def run(args: argparse.Namespace) -> int:
     inputs = load_inputs(args)
     envs, start = load_environments(args.env)
     if args.log is not None:
-        from host.recording.log import read_log
-        from host.render.frames import log_span
+        from myoarm.host.recording.log import read_log
+        from myoarm.host.render.frames import log_span
 
         log = read_log(args.log)
         duration = log_span(log)[1]

@@ -1,7 +1,7 @@
 """Torque cross-check (issue 6 §4): servo torque vs inverse dynamics vs the emulator's truth."""
 
-from host.crosscheck.plot import plot_crosscheck, write_crosscheck
-from host.crosscheck.torque import (
+from myoarm.host.crosscheck.plot import plot_crosscheck, write_crosscheck
+from myoarm.host.crosscheck.torque import (
     CrossCheck,
     IdTorque,
     Truth,

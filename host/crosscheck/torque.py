@@ -39,15 +39,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from host.bus.profile import Profile
-from host.bus.profiles import load_profile, torque_factors
-from host.dynamics.rnea import inverse_dynamics
-from host.errors import InputError
-from host.model.arm import Arm, Environment
-from host.recording.filters import resample_uniform, window_length
-from host.recording.reader import Log
-from host.replay.pipeline import offline_motion
+from myoarm.firmware_profiles import Profile, load_profile, torque_factors
+from myoarm.host.dynamics.rnea import inverse_dynamics
+from myoarm.host.errors import InputError
+from myoarm.host.model.arm import Arm, Environment
+from myoarm.host.recording.filters import resample_uniform, window_length
+from myoarm.host.recording.reader import Log
+from myoarm.host.replay.pipeline import offline_motion
 
 MOTION_PHASE = "motion"
 MEASURED_WITHIN = 0.75  # periods: a grid slot farther than this from every real sample is a gap

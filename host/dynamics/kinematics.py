@@ -12,8 +12,7 @@ take their constant Joint.angle via Arm.full_angles.
 from __future__ import annotations
 
 import numpy as np
-
-from host.model.arm import Arm
+from myoarm.host.model.arm import Arm
 
 
 def link_angles(arm: Arm, q: np.ndarray) -> np.ndarray:

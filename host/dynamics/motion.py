@@ -16,8 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from host.model.arm import CosineMotion
+from myoarm.host.model.arm import CosineMotion
 
 
 def motion_angle(t, start, delta, duration):

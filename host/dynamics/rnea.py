@@ -31,8 +31,7 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
-
-from host.model.arm import Arm, Environment
+from myoarm.host.model.arm import Arm, Environment
 
 _CHUNK = 512  # samples per parallel work item in the batch kernel
 

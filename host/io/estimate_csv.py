@@ -24,9 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.io.atomic import atomic_write
-from host.model.arm import Arm
+from myoarm.host.io.atomic import atomic_write
+from myoarm.host.model.arm import Arm
 
 # (column prefix, MuscleStates field) per muscle, in column order.
 MUSCLE_FIELDS: tuple[tuple[str, str], ...] = (

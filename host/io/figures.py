@@ -14,10 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.io.atomic import atomic_path
-from host.model.arm import Arm
-from host.muscles.flags import MuscleFlag
+from myoarm.host.io.atomic import atomic_path
+from myoarm.host.model.arm import Arm
+from myoarm.host.muscles.flags import MuscleFlag
 
 ENV_COLOURS = {"A": "tab:blue", "B": "tab:green", "C": "tab:red"}
 FALLBACK_COLOURS = ("tab:purple", "tab:orange", "tab:brown", "tab:gray")

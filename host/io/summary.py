@@ -11,10 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.io.atomic import atomic_write
-from host.model.arm import Arm
-from host.muscles.flags import MuscleFlag
+from myoarm.host.io.atomic import atomic_write
+from myoarm.host.model.arm import Arm
+from myoarm.host.muscles.flags import MuscleFlag
 
 ACTIVE_THRESHOLD = 0.01  # a sample counts as "active" when a > 1 %
 

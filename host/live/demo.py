@@ -48,13 +48,13 @@ def run_demo(out_dir: Path, out: TextIO, *, env: str = "B", window: bool | None 
              rate_hz: float = 200.0, size: tuple[int, int] = VIDEO_SIZE,
              progress=None) -> DemoResult:
     """Run the demo; window None = a window when there is a display."""
-    from host.live.session import LiveRequest, run_session
+    from myoarm.host.live.session import LiveRequest, run_session
 
     out_dir = Path(out_dir)  # created with the log, once the run has passed its checks
     request = LiveRequest(env=env, rate_hz=rate_hz, log=demo_log_path(out_dir))
     windowed = has_display() if window is None else window
     if windowed:
-        from host.live.viewed import run_viewed
+        from myoarm.host.live.viewed import run_viewed
 
         outcome, _ = run_viewed(request, out, size=size, exit_at_end=True,
                                 linger_s=LINGER_S)
@@ -72,14 +72,14 @@ def render_demo(log_path: Path, env: str, out_dir: Path, size: tuple[int, int] =
                 progress=None) -> tuple[Path, Path]:
     """The logged run replayed offscreen: OUT/demo.mp4 at VIDEO_FPS over the whole log and a
     SHEET_ROWS × SHEET_COLS contact sheet of evenly spaced moments (each tile with its HUD)."""
-    from host.model import load_environment
-    from host.recording.log import read_log
-    from host.recording.reader import recorded_arm
-    from host.render.frames import frames_from_replay, log_span
-    from host.render.grid import compose, render_tiles, write_grid
-    from host.render.offscreen import OffscreenRenderer
-    from host.render.output import render_video
-    from host.replay.pipeline import replay
+    from myoarm.host.config import load_environment
+    from myoarm.host.recording.log import read_log
+    from myoarm.host.recording.reader import recorded_arm
+    from myoarm.host.render.frames import frames_from_replay, log_span
+    from myoarm.host.render.grid import compose, render_tiles, write_grid
+    from myoarm.host.render.offscreen import OffscreenRenderer
+    from myoarm.host.render.output import render_video
+    from myoarm.host.replay.pipeline import replay
 
     log = read_log(log_path)
     arm = recorded_arm(log.metadata)

@@ -29,12 +29,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from host.bus.profile import Profile
-from host.dynamics.motion import cosine_motion, sample_times
-from host.dynamics.rnea import inverse_dynamics, rnea_params
-from host.errors import InputError
-from host.model.arm import Arm, CosineMotion, Environment
+from myoarm.firmware_profiles import Profile
+from myoarm.host.dynamics.motion import cosine_motion, sample_times
+from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params
+from myoarm.host.errors import InputError
+from myoarm.host.model.arm import Arm, CosineMotion, Environment
 
 DEFAULT_MARGIN = 0.25
 DEFAULT_RATE_HZ = 200.0
@@ -76,7 +75,7 @@ class MotionInfeasible(InputError):
 
 
 def _resolve(arm: Arm, profiles: Sequence[Profile | str]) -> list[Profile]:
-    from host.bus.profiles import load_profile
+    from myoarm.firmware_profiles import load_profile
 
     out = [load_profile(p) if isinstance(p, str) else p for p in profiles]
     if len(out) != arm.dof:

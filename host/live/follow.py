@@ -37,7 +37,7 @@ WAIT_FOR_LOG_S = 120.0  # the parent connects and checks the motion before the l
 
 
 def _parse(argv):
-    from host.cli.common import parse_size
+    from myoarm.host.cli.common import parse_size
 
     p = argparse.ArgumentParser(prog="python -m host.live.follow")
     p.add_argument("log", type=Path)
@@ -80,8 +80,8 @@ def stats_of(view) -> dict:
 
 def _view_inputs(metadata: dict):
     """(arm, environments, the run's environment name) from a live log's metadata."""
-    from host.model import BUILTIN_ENVIRONMENTS, load_environments
-    from host.recording.reader import recorded_arm
+    from myoarm.host.config import BUILTIN_ENVIRONMENTS, load_environments
+    from myoarm.host.recording.reader import recorded_arm
 
     env = metadata.get("environment") or {}
     name = env.get("name") or "B"
@@ -99,9 +99,9 @@ def _warm_up(surface, scene, args) -> None:
     """Two frames of the default arm before "ready": the estimator's compiled kernels load and
     llvmpipe compiles its shaders at the first draw (≈ 0.1–0.5 s) — not on the run's first
     samples."""
-    from host.live.overlay import LiveEstimate
-    from host.model import DEFAULT_ARM, load_arm, load_environment
-    from host.render.live_view import LiveView
+    from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
+    from myoarm.host.live.overlay import LiveEstimate
+    from myoarm.host.render.live_view import LiveView
 
     arm = load_arm(DEFAULT_ARM)
     estimate = LiveEstimate(arm, {"B": load_environment("B")}, 200.0, np.full(arm.dof, np.nan))
@@ -112,7 +112,7 @@ def _warm_up(surface, scene, args) -> None:
     if args.target == "offscreen":
         screen, present = surface.screen, surface.present
     else:
-        from host.render.window import _Screen
+        from myoarm.host.render.window import _Screen
 
         screen, present = _Screen(surface), surface.swap_buffers
     view = LiveView(scene, screen, present, arm, estimate, _Nothing(), 0.0, "B", args.hud, 0)
@@ -121,7 +121,7 @@ def _warm_up(surface, scene, args) -> None:
 
 
 def main(argv=None) -> int:
-    from host.live.overlay import LiveEstimate, LogFollower, torque_per_unit
+    from myoarm.host.live.overlay import LiveEstimate, LogFollower, torque_per_unit
 
     args = _parse(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -133,13 +133,13 @@ def main(argv=None) -> int:
     parent = os.getppid()
     try:
         if args.target == "offscreen":
-            from host.render.live_view import OffscreenTarget
+            from myoarm.host.render.live_view import OffscreenTarget
 
             surface = OffscreenTarget(args.size)
             scene = surface.scene
         else:
-            from host.render.scene import Scene
-            from host.render.window import open_window
+            from myoarm.host.render.scene import Scene
+            from myoarm.host.render.window import open_window
 
             surface = open_window(args.size, title="myoarm live — connecting…")
             scene = Scene(surface.ctx)  # the one the warm-up and the viewer both draw with
@@ -178,13 +178,13 @@ def main(argv=None) -> int:
             estimate.feed(record)
         origin = float(meta["start_monotonic"])
         if offscreen:
-            from host.render.live_view import LiveView
+            from myoarm.host.render.live_view import LiveView
 
             view = LiveView(scene, surface.screen, surface.present, arm, estimate,
                             follower, origin, own, args.hud, args.max_fps, read=surface.read)
             step = view.step
         else:
-            from host.render.live_view import LiveWindowViewer
+            from myoarm.host.render.live_view import LiveWindowViewer
 
             viewer = LiveWindowViewer(surface, arm, estimate, follower, origin, own, args.hud,
                                       scene=scene)
@@ -204,13 +204,13 @@ def main(argv=None) -> int:
     finally:
         follower.close()
         if args.screenshot is not None and view is not None:
-            from host.io.atomic import atomic_path
-            from host.render.offscreen import OffscreenRenderer
+            from myoarm.host.io.atomic import atomic_path
+            from myoarm.host.render.offscreen import OffscreenRenderer
 
             with atomic_path(args.screenshot) as tmp:
                 OffscreenRenderer.save_png(tmp, view.capture())
         if args.stats is not None:
-            from host.io.atomic import atomic_write
+            from myoarm.host.io.atomic import atomic_write
 
             with atomic_write(args.stats) as fh:
                 fh.write(json.dumps(stats_of(view)))

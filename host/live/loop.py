@@ -21,11 +21,10 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
-from host.bus.servos import ArmServos
-from host.dynamics.motion import cosine_motion
-from host.model.arm import CosineMotion
+from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
+from myoarm.host.bus.servos import ArmServos
+from myoarm.host.dynamics.motion import cosine_motion
+from myoarm.host.model.arm import CosineMotion
 
 SPIN_S = 4e-4  # the last stretch before a deadline is spun, not slept: sleep() wakes late
 STALL_S = 1e-3  # wall time a cycle may lose without running before it counts as a stall

@@ -28,11 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from host.errors import InputError
-from host.muscles.estimator import EstimatorOptions, MuscleStates, StreamingEstimator
-from host.recording.filters import CausalEstimator
-from host.recording.schema import FORMAT, LogFormatError
+from myoarm.host.errors import InputError
+from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, StreamingEstimator
+from myoarm.host.recording.filters import CausalEstimator
+from myoarm.host.recording.schema import FORMAT, LogFormatError
 
 CHECK_WINDOW_S = 2.0  # running RMS of the torque cross-check over this much of the past
 CLIP_RAD = math.radians(0.5)  # filtered angles this far past a joint's stop are put back on it
@@ -99,8 +98,8 @@ class LogFollower:
 def torque_per_unit(metadata: dict) -> np.ndarray:
     """N·m per logged `cur` unit per joint from the log's servo models (host.crosscheck:
     torque per amp, or stall torque for servos logging load); NaN without servo models."""
-    from host.bus.profiles import torque_factors
-    from host.crosscheck.torque import profiles_of_metadata
+    from myoarm.firmware_profiles import torque_factors
+    from myoarm.host.crosscheck.torque import profiles_of_metadata
 
     try:
         return torque_factors(profiles_of_metadata(metadata, "the live log"))

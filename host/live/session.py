@@ -10,15 +10,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from host.bus.bus import open_bus
-from host.bus.hardware import Hardware, load_hardware, sim_hardware
-from host.bus.profiles import load_profile
-from host.bus.servos import ArmServos
-from host.errors import InputError
-from host.live.feasibility import require_feasible
-from host.live.loop import LiveOptions, LiveResult, run_live
-from host.model import CONFIG_DIR, DEFAULT_ARM, load_arm, load_environment, load_motion
-from host.recording.log import LogWriter
+from myoarm.firmware_profiles import load_profile
+from myoarm.host.bus.bus import open_bus
+from myoarm.host.bus.servos import ArmServos
+from myoarm.host.config import CONFIG_DIR, DEFAULT_ARM, load_arm, load_environment, load_motion
+from myoarm.host.config.hardware import Hardware, load_hardware, sim_hardware
+from myoarm.host.errors import InputError
+from myoarm.host.live.feasibility import require_feasible
+from myoarm.host.live.loop import LiveOptions, LiveResult, run_live
+from myoarm.host.recording.log import LogWriter
 
 DEFAULT_LIVE_MOTION = CONFIG_DIR / "motion" / "servo-demo.toml"
 MAX_WIRE_FRACTION = 0.8  # a cycle may fill at most this much of the wire's time
@@ -74,7 +74,7 @@ def _sim_serve_args(hardware: Hardware, env: str, arm_path: str | None,
 
 
 def _metadata(arm, env, motion, hardware, connect_report, request, baud) -> dict:
-    from host.recording.log import software_version
+    from myoarm.host.recording.log import software_version
 
     def text(path):
         return Path(path).read_text() if path else None

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from host.errors import InputError
-from host.live.loop import StopRequest
-from host.live.session import LiveOutcome, LiveRequest, run_session
+from myoarm.host.errors import InputError
+from myoarm.host.live.loop import StopRequest
+from myoarm.host.live.session import LiveOutcome, LiveRequest, run_session
 
 READY_TIMEOUT_S = 60.0  # the view's interpreter start + imports + window (a slow VM)
 CHILD_CHECK_CYCLES = 20
@@ -53,7 +53,7 @@ def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (12
                max_fps: float = 60.0, screenshot: Path | None = None,
                linger_s: float = 0.0) -> subprocess.Popen:
     """Start the view process on `log` (which must not exist yet) and wait for "ready"."""
-    cmd = [sys.executable, "-m", "host.live.follow", str(log), "--target", target,
+    cmd = [sys.executable, "-m", "myoarm.host.live.follow", str(log), "--target", target,
            "--size", f"{size[0]}x{size[1]}", "--max-fps", f"{max_fps:g}"]
     cmd += [] if hud else ["--no-hud"]
     cmd += ["--exit-at-end", "--linger", f"{linger_s:g}"] if exit_at_end else []
@@ -62,8 +62,7 @@ def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (12
     env = dict(os.environ)
     # llvmpipe rasterises on one thread: the other core stays with the bus loop and the emulator
     env.setdefault("LP_NUM_THREADS", str(LP_THREADS))
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env,
-                            cwd=Path(__file__).resolve().parents[2])
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     line = _read_line(proc, READY_TIMEOUT_S)
     if line != "ready":
         _end(proc)

@@ -8,15 +8,14 @@ largest admissible a followed by bisection to 1e-9.
 
 from __future__ import annotations
 
-from numba import njit
-
-from host.muscles.curves import (
+from myoarm.host.muscles.curves import (
     FV_THESIS_EQ8,
     active_fiber_force,
     force_length_shape,
     force_velocity_hill,
     passive_fiber_force,
 )
+from numba import njit
 
 _SCAN_STEP = 0.01
 _BISECT_TOL = 1e-9

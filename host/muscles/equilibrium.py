@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
-from host.muscles.curves import (
+from myoarm.host.muscles.curves import (
     RUPTURE_STRAIN,
     TOE_STRAIN,
     passive_fiber_force,
@@ -21,6 +19,7 @@ from host.muscles.curves import (
     tendon_length,
     tendon_strain,
 )
+from numba import njit
 
 # Outcome codes of the kernels below (the estimator maps them to MuscleFlag bits).
 OK = 0

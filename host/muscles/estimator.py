@@ -18,13 +18,12 @@ from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
-
-from host.dynamics.rnea import RneaParams, rnea_params
-from host.errors import InputError
-from host.model.arm import Arm, Environment
-from host.muscles import kernel
-from host.muscles.curves import FV_HILL, FV_THESIS_EQ8
-from host.muscles.paths import path_geometry
+from myoarm.host.dynamics.rnea import RneaParams, rnea_params
+from myoarm.host.errors import InputError
+from myoarm.host.model.arm import Arm, Environment
+from myoarm.host.muscles import kernel
+from myoarm.host.muscles.curves import FV_HILL, FV_THESIS_EQ8
+from myoarm.host.muscles.paths import path_geometry
 
 ForceVelocity = Literal["hill", "thesis-eq8"]
 _FV_CODES = {"hill": FV_HILL, "thesis-eq8": FV_THESIS_EQ8}

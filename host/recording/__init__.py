@@ -1,6 +1,6 @@
 """Recording of live runs: the crash-safe JSON Lines log (log.py) and its CSV export."""
 
-from host.recording.log import (
+from myoarm.host.recording.log import (
     FORMAT,
     Cycles,
     Log,

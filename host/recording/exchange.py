@@ -25,10 +25,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.errors import InputError
-from host.io.atomic import atomic_write
-from host.model.arm import Arm
+from myoarm.host.errors import InputError
+from myoarm.host.io.atomic import atomic_write
+from myoarm.host.model.arm import Arm
 
 STO_FIELDS: tuple[tuple[str, str], ...] = (
     ("activation", "activation"),

@@ -23,9 +23,8 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
-
-from host.io.atomic import atomic_write
-from host.recording.log import Log
+from myoarm.host.io.atomic import atomic_write
+from myoarm.host.recording.log import Log
 
 PER_JOINT = ("cmd_q", "q", "qd", "cur")
 

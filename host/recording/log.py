@@ -54,10 +54,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.io.atomic import fsync_dir
-from host.recording.reader import Cycles, Log, read_log
-from host.recording.schema import (
+from myoarm.host.io.atomic import fsync_dir
+from myoarm.host.recording.reader import Cycles, Log, read_log
+from myoarm.host.recording.schema import (
     BUS_ERROR_KINDS,
     COLUMNS,
     FORMAT,

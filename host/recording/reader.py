@@ -9,8 +9,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.recording.schema import BUS_ERROR_KINDS, FORMAT, MAGIC, PER_JOINT_FIELDS, LogFormatError
+from myoarm.host.recording.schema import (
+    BUS_ERROR_KINDS,
+    FORMAT,
+    MAGIC,
+    PER_JOINT_FIELDS,
+    LogFormatError,
+)
 
 
 @dataclass(frozen=True)
@@ -48,7 +53,7 @@ class Log:
 
 def recorded_arm(metadata: dict[str, Any]):
     """The arm a live log was recorded with (metadata.arm.path; the thesis arm without one)."""
-    from host.model import DEFAULT_ARM, load_arm
+    from myoarm.host.config import DEFAULT_ARM, load_arm
 
     return load_arm((metadata.get("arm") or {}).get("path") or DEFAULT_ARM)
 

@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from host.errors import InputError
+from myoarm.host.errors import InputError
 
 FORMAT = "myoarm-log/1"
 MAGIC = b'{"format":"myoarm-log/1"'  # the first bytes of every log

@@ -21,9 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from host.errors import InputError
-from host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
+from myoarm.host.errors import InputError
+from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
 
 GHOST_OFFSET = -0.04  # m along x: the ghost stands behind the measured arm (seen from +x)
 GHOST_FADE = 0.7  # ghost colour = (1 − fade) · colour + fade · background
@@ -52,7 +51,7 @@ class Frames:
 
     def hud(self, arm, n: int, env: str):
         """The HudState of frame n (host.render.hud) in the environment named `env`."""
-        from host.render.hud import HudState
+        from myoarm.host.render.hud import HudState
 
         return HudState(t=float(self.t[n]), source=self.source, env=env,
                         muscle_names=tuple(m.name for m in arm.muscles),
@@ -85,7 +84,7 @@ def frames_from_states(states: MuscleStates, times, source: str = "computed") ->
 def frames_from_motion(arm, env, motion, times, rate: float = 1000.0,
                        options: EstimatorOptions = DEFAULT_OPTIONS) -> Frames:
     """Frames of the eq. 25 motion at `times` (s), the estimator sampled at `rate` Hz."""
-    from host.dynamics.motion import cosine_motion, sample_times
+    from myoarm.host.dynamics.motion import cosine_motion, sample_times
 
     t = sample_times(motion.duration, rate)
     q, qd, qdd = cosine_motion(motion, t)
@@ -106,7 +105,7 @@ def log_span(log) -> tuple[float, float]:
 
 def _source(log, arm=None):
     """A host.replay.pipeline.Source of a Log or Source (joints checked when arm is given)."""
-    from host.replay.pipeline import as_source
+    from myoarm.host.replay.pipeline import as_source
 
     return as_source(log, arm)
 
@@ -114,7 +113,7 @@ def _source(log, arm=None):
 def log_grid(log, arm=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, q, qd, qdd) of a log (or replay source) on the offline pipeline's uniform grid
     (host.replay.pipeline.offline_motion); NaN in gaps that are not bridged."""
-    from host.replay.pipeline import offline_motion
+    from myoarm.host.replay.pipeline import offline_motion
 
     src = _source(log, arm)
     try:
@@ -166,7 +165,7 @@ def frames_from_log(arm, env, log, times,
                     options: EstimatorOptions = DEFAULT_OPTIONS) -> Frames:
     """Frames of a recorded run (a Log) or another replay source (a host.replay.pipeline
     Source) at `times` (s), through the offline pipeline; see the module docstring."""
-    from host.replay.pipeline import replay
+    from myoarm.host.replay.pipeline import replay
 
     states, extras = replay(arm, env, _source(log, arm), options=options)
     return frames_from_replay(states, extras, times)
@@ -174,8 +173,8 @@ def frames_from_log(arm, env, log, times,
 
 def frame_instances(arm, frames: Frames):
     """FrameInstances of every frame (leading axis F), the ghost (if any) merged in faintly."""
-    from host.render.geometry import build_instances
-    from host.render.scene import BACKGROUND
+    from myoarm.host.render.geometry import build_instances
+    from myoarm.host.render.scene import BACKGROUND
 
     inst = build_instances(arm, np.atleast_2d(frames.q), frames.fiber_length, frames.activation)
     if frames.stale.any():  # a log gap: the last measured pose, greyed as a whole

@@ -23,10 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from host.dynamics.kinematics import joint_positions, link_angles
-from host.model.arm import Arm
-from host.muscles.shape import activation_colour, belly_radii
+from myoarm.host.dynamics.kinematics import joint_positions, link_angles
+from myoarm.host.model.arm import Arm
+from myoarm.host.muscles.shape import activation_colour, belly_radii
 
 ARC_POINTS = 9  # points on a wrapped muscle's arc round the joint
 TENDON_SEGMENTS = 8  # cylinders per tendon (proximal and distal each)

@@ -9,8 +9,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
-
-from host.render.frames import Frames, frame_instances
+from myoarm.host.render.frames import Frames, frame_instances
 
 GRID_TIMES = tuple(round(0.1 * k, 1) for k in range(10))  # s: 0 … 0.9
 TILE = (320, 240)  # px per tile (width, height)
@@ -79,7 +78,7 @@ def render_grid(arm, frames: Mapping[str, Frames], col_labels: Mapping[str, str]
     Raises host.render.offscreen.RenderError when no OpenGL context can be created. Every
     tile uses the same camera (the arm's whole motion range in view), so the columns compare.
     """
-    from host.render.offscreen import OffscreenRenderer
+    from myoarm.host.render.offscreen import OffscreenRenderer
 
     names = list(frames)
     times = frames[names[0]].t
@@ -93,9 +92,8 @@ def render_grid(arm, frames: Mapping[str, Frames], col_labels: Mapping[str, str]
 
 def write_grid(path: Path, image: np.ndarray) -> Path:
     """Save the grid PNG atomically."""
+    from myoarm.host.io.atomic import atomic_path
     from PIL import Image
-
-    from host.io.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         Image.fromarray(image, mode="RGB").save(tmp, format="PNG")

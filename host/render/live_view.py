@@ -19,11 +19,10 @@ import dataclasses
 import time
 
 import numpy as np
-
-from host.render.frames import Frames, frame_instances
-from host.render.hud import HudState
-from host.render.scene import Camera
-from host.render.window import Viewer, _Screen, environment_keys
+from myoarm.host.render.frames import Frames, frame_instances
+from myoarm.host.render.hud import HudState
+from myoarm.host.render.scene import Camera
+from myoarm.host.render.window import Viewer, _Screen, environment_keys
 
 MAX_FPS = 60.0
 
@@ -60,7 +59,7 @@ class LiveView:
         self.estimate.switch(name)
 
     def default_camera(self) -> Camera:
-        from host.render.geometry import motion_bounds
+        from myoarm.host.render.geometry import motion_bounds
 
         w, h = self.screen.size
         return Camera.fit(motion_bounds(self.arm), w / max(h, 1))
@@ -133,7 +132,7 @@ class OffscreenTarget:
     """An offscreen EGL framebuffer as a LiveView target (benchmarks and tests)."""
 
     def __init__(self, size: tuple[int, int]) -> None:
-        from host.render.offscreen import OffscreenRenderer
+        from myoarm.host.render.offscreen import OffscreenRenderer
 
         self.renderer = OffscreenRenderer(*size)
         self.ctx = self.renderer.ctx
@@ -158,7 +157,7 @@ class LiveWindowViewer(Viewer):
     def __init__(self, window, arm, estimate, feed, origin: float, env: str,
                  hud: bool = True, scene=None) -> None:
         # not Viewer.__init__: the state (camera, environment, pause) is the LiveView's
-        from host.render.scene import Scene
+        from myoarm.host.render.scene import Scene
 
         self.window = window
         screen = _Screen(window)

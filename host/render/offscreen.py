@@ -11,9 +11,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-
-from host.render.geometry import FrameInstances
-from host.render.scene import Camera, Scene
+from myoarm.host.render.geometry import FrameInstances
+from myoarm.host.render.scene import Camera, Scene
 
 GL_ENV = "MYOARM_GL"
 DEFAULT_BACKEND = "egl"

@@ -11,8 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from host.render.geometry import FrameInstances
+from myoarm.host.render.geometry import FrameInstances
 
 BACKGROUND = (0.13, 0.14, 0.17)
 GRID_COLOUR = (0.38, 0.40, 0.45)
@@ -275,7 +274,7 @@ class Scene:
         self.ctx.front_face = "ccw"
         if hud is not None:
             if self._hud is None:
-                from host.render.hud import Hud
+                from myoarm.host.render.hud import Hud
 
                 self._hud = Hud(self.ctx)
             self._hud.draw((width, height), hud, flip_y)

@@ -22,9 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from host.render.geometry import FrameInstances, build_instances
-from host.render.scene import Camera, Scene
+from myoarm.host.render.geometry import FrameInstances, build_instances
+from myoarm.host.render.scene import Camera, Scene
 
 STEP_S = 0.01  # s: one step of the right/left keys
 ORBIT_RAD_PER_PX = 0.01
@@ -83,9 +82,9 @@ class Animation:
 def build_animation(arm, motion, environments: dict, rate: float = 1000.0,
                     force_velocity: str = "hill") -> Animation:
     """Estimate the motion in each environment (name → Environment) and build its instances."""
-    from host.dynamics.motion import cosine_motion, sample_times
-    from host.muscles.estimator import EstimatorOptions, estimate
-    from host.render.frames import frames_from_states
+    from myoarm.host.dynamics.motion import cosine_motion, sample_times
+    from myoarm.host.muscles.estimator import EstimatorOptions, estimate
+    from myoarm.host.render.frames import frames_from_states
 
     t = sample_times(motion.duration, rate)
     q, qd, qdd = cosine_motion(motion, t)
@@ -103,8 +102,8 @@ def build_log_animation(arm, log, environments: dict, rate: float = 200.0,
     """A recorded log replayed in each environment at `rate` frames/s from 0 to its end, with
     the commanded-pose ghost (host.render.frames.frames_from_log; before the log starts and
     in its gaps the last measured pose, greyed)."""
-    from host.muscles.estimator import EstimatorOptions
-    from host.render.frames import frame_instances, frames_from_log, log_span
+    from myoarm.host.muscles.estimator import EstimatorOptions
+    from myoarm.host.render.frames import frame_instances, frames_from_log, log_span
 
     _, last = log_span(log)
     n = int(np.floor(last * rate + 1e-9)) + 1
@@ -206,7 +205,7 @@ class Viewer:
 
     def screenshot(self, path) -> Path:
         """Draw the current frame in the window, read the window's framebuffer, save a PNG."""
-        from host.render.offscreen import OffscreenRenderer
+        from myoarm.host.render.offscreen import OffscreenRenderer
 
         self.draw()
         self.window.ctx.finish()

@@ -1,6 +1,6 @@
 """Offline replay (issue 6 §1 offline, §3): a log, an angle CSV or a .mot through the estimator."""
 
-from host.replay.pipeline import (
+from myoarm.host.replay.pipeline import (
     MAX_RATE_HZ,
     ReplayExtras,
     Source,

@@ -48,11 +48,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from host.errors import InputError
-from host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
-from host.muscles.flags import MuscleFlag
-from host.recording.filters import (
+from myoarm.host.errors import InputError
+from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
+from myoarm.host.muscles.flags import MuscleFlag
+from myoarm.host.recording.filters import (
     MAX_GAP_S,
     POLYORDER,
     WINDOW_S,
@@ -184,7 +183,7 @@ def estimate_with_gaps(arm, env, t, q, qd, qdd,
 
 
 def _log_source(path: Path, arm) -> Source:
-    from host.recording.reader import read_log
+    from myoarm.host.recording.reader import read_log
 
     log = read_log(path)
     return as_source(log, arm)
@@ -220,8 +219,8 @@ def as_source(obj, arm=None) -> Source:
 
 def load_source(path: str | os.PathLike[str], arm) -> Source:
     """A myoarm log, a ``t,q_<J>…`` CSV or an OpenSim .mot as a Source (module docstring)."""
-    from host.recording.exchange import angles_csv_columns, read_angles_csv, read_mot
-    from host.recording.schema import MAGIC
+    from myoarm.host.recording.exchange import angles_csv_columns, read_angles_csv, read_mot
+    from myoarm.host.recording.schema import MAGIC
 
     path = Path(path)
     try:

@@ -1,6 +1,6 @@
-"""The hardware file (configs/hardware/*.toml): which servo drives which joint, and how.
+"""The hardware file: which servo drives which joint, and how (docs/formats.md, "Hardware file").
 
-Format: configs/hardware/xm430-pair.toml. schema.py's rules apply (strict types, unknown keys
+schema.py's rules apply (strict types, unknown keys
 refused, one-line ConfigError naming file and key); this module checks what spans values: the
 arm's moving joints each get one servo, IDs are distinct, the models have profiles, the baud
 rate is in every model's table and the joint limits map into the servo's 0…4095 tick range.
@@ -13,16 +13,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Literal
 
+from myoarm.firmware_profiles import known_models, load_profile, value_range
+from myoarm.host.config.builtin import builtin_file, resolve
+from myoarm.host.config.schema import Name, PathLike, Spec, load
+from myoarm.host.errors import ConfigError
+from myoarm.host.model.arm import Arm
 from pydantic import Field
 
-import host
-from host.bus.profiles import known_models, load_profile, value_range
-from host.model.arm import Arm
-from host.model.errors import ConfigError
-from host.model.schema import Name, PathLike, Spec, load
-
-CONFIG_DIR = Path(host.__file__).resolve().parent.parent / "configs"
-DEFAULT_HARDWARE = CONFIG_DIR / "hardware" / "xm430-pair.toml"
+DEFAULT_HARDWARE = builtin_file("hardware", "xm430-pair")
 SIM_MODEL = "XM430-W350"  # the emulator's default servos (myoarm sim serve --servos)
 CENTRE_TICKS = 2048
 _DEG_TOL = 1e-9
@@ -103,7 +101,7 @@ def sim_hardware(arm: Arm, baud: int = 1_000_000) -> Hardware:
 
 def load_hardware(path: PathLike, arm: Arm) -> Hardware:
     """Load and check a hardware file for `arm`."""
-    file, spec = load(path, HardwareSpec)
+    file, spec = load(resolve("hardware", path), HardwareSpec)
     names = arm.joint_names
     by_joint: dict[str, int] = {}
     by_id: dict[int, int] = {}

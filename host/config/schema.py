@@ -1,4 +1,4 @@
-"""The shapes of the configuration files, and their reading (used by host.model.load).
+"""The shapes of the configuration files, and their reading (used by load.py and hardware.py).
 
 tomllib parses a file, pydantic checks its shape: unknown keys, types, single-value bounds.
 Strict types (no str→number or bool→number coercion) except that an int is accepted where a
@@ -15,9 +15,8 @@ import types
 from pathlib import Path
 from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
+from myoarm.host.errors import ConfigError
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
-
-from host.model.errors import ConfigError
 
 PathLike = str | os.PathLike[str]
 S = TypeVar("S", bound=BaseModel)

@@ -1,4 +1,4 @@
-"""TOML configuration → frozen model objects (SPEC §2, §3, §5, §8).
+"""Arm, environment and motion files (TOML) → the frozen model records of myoarm.host.model.
 
 schema.py reads a file and checks its shape; this module checks what spans several values
 (names, adjacency, ranges, the rest length against the path geometry) while converting to the
@@ -11,10 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import host
-from host.model.arm import Arm, Attachment, CosineMotion, Environment, Joint, Link, Muscle
-from host.model.errors import ConfigError
-from host.model.schema import (
+from myoarm.host.config.builtin import builtin_file, builtin_names, resolve
+from myoarm.host.config.schema import (
     REQUIRED_MUSCLE_KEYS,
     ArmSpec,
     AttachmentSpec,
@@ -24,11 +22,12 @@ from host.model.schema import (
     PathLike,
     load,
 )
-from host.muscles.paths import path_geometry, path_length_and_moment_arm
+from myoarm.host.errors import ConfigError
+from myoarm.host.model.arm import Arm, Attachment, CosineMotion, Environment, Joint, Link, Muscle
+from myoarm.host.muscles.paths import path_geometry, path_length_and_moment_arm
 
-CONFIG_DIR = Path(host.__file__).resolve().parent.parent / "configs"
-DEFAULT_ARM = CONFIG_DIR / "arm" / "miyabe1997.toml"
-DEFAULT_MOTION = CONFIG_DIR / "motion" / "thesis.toml"
+DEFAULT_ARM = builtin_file("arm", "miyabe1997")  # the thesis arm
+DEFAULT_MOTION = builtin_file("motion", "thesis")  # eq. 25 with T = 1 s
 
 REST_LENGTH_TOL = 1e-4  # m: rest_length_m vs the geometric path length at rest_angle_deg
 _ANGLE_TOL = 1e-9  # deg: range checks tolerate the round trip through radians
@@ -43,8 +42,8 @@ def _within(x: float, lo: float, hi: float) -> bool:
 
 
 def load_arm(path: PathLike = DEFAULT_ARM) -> Arm:
-    """Load and check an arm file (format: configs/arm/miyabe1997.toml)."""
-    file, spec = load(path, ArmSpec)
+    """Load and check an arm file, or a built-in arm by name (docs/formats.md, "Arm file")."""
+    file, spec = load(resolve("arm", path), ArmSpec)
     _unique(file, "joints", [j.name for j in spec.joints] + [spec.tip], "a joint (or tip) name")
     _unique(file, "links", [li.name for li in spec.links], "a link name")
     _unique(file, "muscles", [m.name for m in spec.muscles], "a muscle name")
@@ -238,15 +237,8 @@ def _check_rest_lengths(file: Path, arm: Arm, spec: ArmSpec) -> None:
 
 
 def load_environment(spec: PathLike) -> Environment:
-    """An environment: a built-in name ("A", "B", "C" = configs/env/<X>.toml) or a file path."""
-    builtin = CONFIG_DIR / "env" / f"{spec}.toml"
-    is_name = isinstance(spec, str) and spec and not any(c in spec for c in "/\\.")
-    if is_name and not builtin.is_file():
-        names = ", ".join(sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.toml")))
-        raise ConfigError(
-            None, "environment", f"one of {names} or a path to a TOML file", repr(spec)
-        )
-    file, env = load(builtin if is_name else spec, EnvSpec)
+    """An environment: a built-in name ("A", "B", "C") or a file path."""
+    file, env = load(resolve("env", spec), EnvSpec)
     if len(env.gravity_m_s2) != 3:
         raise ConfigError(
             file, "gravity_m_s2", "3 numbers [x, y, z] in m/s²", repr(env.gravity_m_s2)
@@ -261,7 +253,7 @@ def load_environment(spec: PathLike) -> Environment:
 
 
 
-BUILTIN_ENVIRONMENTS = ("A", "B", "C")
+BUILTIN_ENVIRONMENTS = tuple(builtin_names("env"))
 
 
 def environment_label(spec: str) -> str:
@@ -281,7 +273,7 @@ def load_environments(spec: str) -> tuple[dict[str, Environment], str]:
 
 def load_motion(path: PathLike, arm: Arm) -> CosineMotion:
     """A cosine motion (eq. 25) for exactly the arm's moving joints, in their order, radians."""
-    file, spec = load(path, MotionSpec)
+    file, spec = load(resolve("motion", path), MotionSpec)
     names = arm.joint_names
     for name in spec.joints:
         if name not in names:

@@ -1,6 +1,6 @@
-"""Firmware profiles: load and check firmware_profiles/<model>.toml; raw ⇄ SI and byte helpers.
+"""Load and check firmware_profiles/<model>.toml: the one loader of the driver and the emulator.
 
-The one loader used by both the host driver and the emulator (sim/). Every failure is a one-line
+Every failure is a one-line
 ``ConfigError`` naming the file, the key path (``control_table.items[12].default``) and what
 was expected. File format: see firmware_profiles/XM430-W350.toml.
 """
@@ -8,19 +8,18 @@ was expected. File format: see firmware_profiles/XM430-W350.toml.
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from functools import cache
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from myoarm.firmware_profiles.profile import Item, MotorFigures, Profile
+from myoarm.firmware_profiles.values import in_range, representable
+from myoarm.host.errors import ConfigError
 
-import host
-from host.bus.profile import Item, MotorFigures, Profile
-from host.model.errors import ConfigError
-
-PROFILE_DIR = Path(host.__file__).resolve().parent.parent / "firmware_profiles"
+# Package data: the .toml files beside this module (a plain folder in a clone or a wheel).
+PROFILE_DIR = Path(str(resources.files("myoarm.firmware_profiles")))
 
 _TOP_KEYS = {
     "model_name", "model_number", "firmware_version", "operating_modes", "fast_sync_read",
@@ -122,10 +121,10 @@ def _build(file: Path, raw: dict[str, Any]) -> Profile:
     if "Operating Mode" in by_name:
         op = by_name["Operating Mode"]
         for m in modes:
-            if not _in_range(op, m):
+            if not in_range(op, m):
                 raise ConfigError(file, "operating_modes", "values within Operating Mode's range",
                                   repr(m))
-    if "Baud Rate" in by_name and not all(_in_range(by_name["Baud Rate"], k) for k in bauds):
+    if "Baud Rate" in by_name and not all(in_range(by_name["Baud Rate"], k) for k in bauds):
         raise ConfigError(file, "baud_rates", "keys within Baud Rate's range", repr(sorted(bauds)))
     return Profile(
         model_name=name, model_number=number, firmware_version=firmware,
@@ -211,7 +210,7 @@ def _item(file: Path, i: int, row: Any, units: dict[str, tuple[str, float]]) -> 
         v = row.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
             raise ConfigError(file, f"{where}.{key}", "an integer", repr(v))
-        lo, hi = _representable(size, signed)
+        lo, hi = representable(size, signed)
         if v is not None and not lo <= v <= hi:
             raise ConfigError(file, f"{where}.{key}",
                               f"a {'signed' if signed else 'unsigned'} {size}-byte value", repr(v))
@@ -232,7 +231,7 @@ def _item(file: Path, i: int, row: Any, units: dict[str, tuple[str, float]]) -> 
         default=ints["default"], minimum=ints["min"], maximum=ints["max"], signed=signed,
         unit=unit, si_unit=si_unit, si_factor=si_factor,
     )
-    if item.default is not None and not _in_range(item, item.default):
+    if item.default is not None and not in_range(item, item.default):
         raise ConfigError(file, f"{where}.default",
                           f"within {item.minimum}…{item.maximum}", repr(item.default))
     return item
@@ -265,75 +264,3 @@ def _expect_default(file: Path, items: list[Item], by_name: dict[str, Item], nam
         k = items.index(it)
         raise ConfigError(file, f"control_table.items[{k}].default",
                           f"{value} (as declared at the top of the file)", repr(it.default))
-
-
-# ---------------------------------------------------------------------------------------------
-# Values.
-
-
-def _representable(size: int, signed: bool) -> tuple[int, int]:
-    bits = 8 * size
-    return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
-
-
-def value_range(item: Item) -> tuple[int, int]:
-    """The item's valid range: min…max from the file, else whatever its size can hold."""
-    lo, hi = _representable(item.size, item.signed)
-    return (lo if item.minimum is None else item.minimum,
-            hi if item.maximum is None else item.maximum)
-
-
-def _in_range(item: Item, value: int) -> bool:
-    lo, hi = value_range(item)
-    return lo <= value <= hi
-
-
-def to_si(item: Item, raw: int) -> float:
-    """Raw register value → SI (raw × si_factor); ValueError for items without a unit."""
-    if item.si_factor is None:
-        raise ValueError(f"{item.name} has no SI unit")
-    return raw * item.si_factor
-
-
-def from_si(item: Item, value: float) -> int:
-    """SI value → nearest raw value; ValueError naming the item when outside its range."""
-    if item.si_factor is None:
-        raise ValueError(f"{item.name} has no SI unit")
-    raw = round(value / item.si_factor)
-    lo, hi = value_range(item)
-    if not lo <= raw <= hi:
-        raise ValueError(f"{item.name}: {value} {item.si_unit} is raw {raw}, outside {lo}…{hi}")
-    return raw
-
-
-def encode(item: Item, value: int) -> bytes:
-    """Little-endian two's complement in the item's size. Either reading of the bytes is accepted
-    (e.g. -1 or 255 for a 1-byte item); anything the size cannot hold is a ValueError."""
-    bits = 8 * item.size
-    if not -(1 << (bits - 1)) <= value < (1 << bits):
-        raise ValueError(f"{item.name}: {value} does not fit in {item.size} byte(s)")
-    return (value & ((1 << bits) - 1)).to_bytes(item.size, "little")
-
-
-def decode(item: Item, data: bytes) -> int:
-    """The item's value from its little-endian bytes (signed per the item)."""
-    if len(data) != item.size:
-        raise ValueError(f"{item.name}: expected {item.size} byte(s), got {len(data)}")
-    return int.from_bytes(data, "little", signed=item.signed)
-
-
-# FAST_SYNC_READ / FAST_BULK_READ came with these firmware versions (REFERENCE; e-manual).
-FAST_READ_MIN_FIRMWARE = {"430": 45, "330": 46}  # X430 v45+, X330 v46+ (e-manual)
-
-
-def fast_read_min_firmware(model_name: str) -> int | None:
-    """The firmware a model needs for FAST_SYNC_READ (None: not known to have it)."""
-    m = re.match(r"X[A-Z]*(\d{3})-", model_name)
-    return FAST_READ_MIN_FIRMWARE.get(m.group(1)) if m else None
-
-
-def torque_factors(profiles) -> np.ndarray:
-    """N·m per Present Current/Load value in SI (A, or fraction of stall), per servo:
-    torque_per_amp for servos with a current sensor, stall_torque for those reporting load."""
-    return np.array([p.motor.torque_per_amp if p.motor.has_current_sensor
-                     else p.motor.stall_torque for p in profiles], dtype=float)

@@ -29,7 +29,7 @@ class Item:
 
 @dataclass(frozen=True)
 class MotorFigures:
-    """Output-shaft figures at rated voltage (ROBOTIS; REFERENCE.md)."""
+    """Output-shaft figures at rated voltage (ROBOTIS e-manual)."""
 
     gear_ratio: float
     rated_voltage: float  # V
