@@ -67,7 +67,7 @@ def measure(baud: int, rate_hz: float | None, seconds: float,
     limit = wire_limit_hz(arm.dof, baud)
     rate = wire_fraction * limit if rate_hz is None else rate_hz
     with tempfile.TemporaryDirectory() as tmp, \
-            open_bus("sim", baud, sim_args=["--baud", str(baud), "--seed", "1"]) as bus:
+            open_bus("sim", baud, backend_args=["--baud", str(baud), "--seed", "1"]) as bus:
         servos = ArmServos(bus, hardware)
         servos.connect()
         apply_setup(servos)  # Return Delay 0 (and the limits), torque off

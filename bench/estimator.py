@@ -20,7 +20,8 @@ import time
 from typing import Any
 
 import numpy as np
-from myoarm.host.cli.common import sample_count
+
+from myoarm.host.io.argtypes import sample_count
 
 DESCRIPTION = (
     "estimator throughput: batch ID + muscles, batch ID alone, Pinocchio's rnea per sample, "
@@ -85,6 +86,7 @@ def _motion_samples(motion: Any, n: int) -> tuple[np.ndarray, ...]:
 def _pinocchio(arm, env, q, qd, qdd, tau, repeats) -> dict[str, Any]:
     try:
         import pinocchio as pin
+
         from myoarm.bench.pinocchio_model import build_pinocchio_model, pinocchio_rnea_loop
     except ImportError as err:
         return {

@@ -14,8 +14,8 @@ emulator: what the view costs by itself on this machine).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import io
-import os
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -33,7 +33,7 @@ TARGETS = {"latency_ms_p99": 2 * 1000.0 / TARGET_FPS}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from myoarm.host.cli.common import parse_size
+    from myoarm.host.io.argtypes import parse_size
 
     parser.add_argument("--size", metavar="WxH", type=parse_size, default=(1280, 720),
                         help="view size in pixels (default: 1280x720, the live window's)")
@@ -43,11 +43,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
     from myoarm.host.live.session import LiveRequest
-    from myoarm.host.live.viewed import run_viewed
+    from myoarm.host.live.with_view import run_viewed
 
     view = args.view
     if view == "auto":
-        view = "window" if os.environ.get("DISPLAY") else "offscreen"
+        from myoarm.host.render.display import has_display
+
+        view = "window" if has_display() else "offscreen"
     console.print(f"[dim]a 200 Hz live run of the servo-demo motion with the {view} view at "
                   f"{args.size[0]}x{args.size[1]}…[/dim]")
     with tempfile.TemporaryDirectory(prefix="myoarm-bench-") as tmp:
@@ -94,8 +96,8 @@ def view_alone(recorded: Path, tmp: Path, view: str, size: tuple[int, int]):
     import subprocess
     import time
 
-    from myoarm.host.live.overlay import LogFollower
-    from myoarm.host.live.viewed import ViewStats, start_view
+    from myoarm.host.live.with_view import ViewStats, start_view
+    from myoarm.host.recording.follower import LogFollower
     from myoarm.host.recording.log import LogWriter
 
     follower = LogFollower(recorded)
@@ -104,10 +106,9 @@ def view_alone(recorded: Path, tmp: Path, view: str, size: tuple[int, int]):
     path, stats_path = tmp / "alone.jsonl", tmp / "alone.json"
     proc = start_view(path, target=view, size=size, exit_at_end=True, stats=stats_path)
     try:
-        meta = dict(follower.metadata)
-        meta.pop("start_monotonic", None)
+        meta = dataclasses.replace(follower.metadata, start_monotonic=None)
         with LogWriter(path, meta) as log:
-            origin = log.metadata["start_monotonic"]
+            origin = log.metadata.start_monotonic
             t_first = records[0]["t"]
             for rec in records:
                 t = rec["t"] - t_first + 0.05  # the same spacing, from 50 ms after the start

@@ -25,13 +25,13 @@ WARMUP = 5
 
 
 def _size(text: str) -> tuple[int, int]:
-    from myoarm.host.cli.render import parse_size
+    from myoarm.host.io.argtypes import parse_size
 
     return parse_size(text)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from myoarm.host.cli.common import sample_count
+    from myoarm.host.io.argtypes import sample_count
 
     parser.add_argument("--frames", metavar="N", type=sample_count(1), default=300,
                         help="frames to time (default: 300)")
@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def measure(frames: int, size: tuple[int, int], msaa: int) -> dict[str, Any]:
     import numpy as np
+
+    from myoarm.host.animation.frames import frames_from_motion
     from myoarm.host.config import (
         DEFAULT_ARM,
         DEFAULT_MOTION,
@@ -50,7 +52,7 @@ def measure(frames: int, size: tuple[int, int], msaa: int) -> dict[str, Any]:
         load_environment,
         load_motion,
     )
-    from myoarm.host.render.frames import frame_instances, frames_from_motion
+    from myoarm.host.render.frames import frame_instances
     from myoarm.host.render.offscreen import OffscreenRenderer, gl_backend
 
     arm = load_arm(DEFAULT_ARM)
@@ -87,9 +89,10 @@ def measure(frames: int, size: tuple[int, int], msaa: int) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace, console) -> dict[str, Any]:
+    from rich.table import Table
+
     from myoarm.host.errors import InputError
     from myoarm.host.render.offscreen import RenderError
-    from rich.table import Table
 
     console.print(f"[dim]timing {args.frames} frames at {args.size[0]}x{args.size[1]}, "
                   f"MSAA {args.msaa}…[/]")

@@ -63,6 +63,7 @@ def _prepare(port, ph, ids) -> None:
 
 def measure_loop(baud: int, seconds: float) -> dict[str, Any]:
     from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite
+
     from myoarm.sim.process import SimProcess
 
     ids = (1, 2)
@@ -112,6 +113,7 @@ def machine_stalls(seconds: float) -> dict[str, float]:
             "longest_stall_s": max(gaps, default=0.0)}
 def measure_realtime(seconds: float) -> float:
     from dynamixel_sdk import GroupSyncRead
+
     from myoarm.sim.process import SimProcess
 
     with SimProcess(["--env", "B", "--seed", "1"]) as sim:

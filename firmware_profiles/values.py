@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+
 from myoarm.firmware_profiles.profile import Item
 
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
+
 from myoarm.firmware_profiles import Profile
 from myoarm.sim.interface import MotorCommand
 

@@ -1,4 +1,4 @@
-"""The arm and its servos as one physical system (issue 3 §2, "Physics").
+"""The arm and its servos as one physical system: what the emulated servos move.
 
 Forward dynamics of the n-dof arm from the Newton–Euler kernel of host.dynamics: M(q) column by
 column (rnea with a unit acceleration, no velocity, no gravity; the payload's inertia counts),
@@ -32,12 +32,14 @@ from operator import attrgetter
 
 import numba
 import numpy as np
+
 from myoarm.firmware_profiles import Profile
 from myoarm.host.dynamics.kinematics import joint_positions
 from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
 from myoarm.host.model.arm import Arm, Environment
 from myoarm.sim import motor as mo
 from myoarm.sim.interface import MotorCommand, MotorReadings
+from myoarm.sim.mass_matrix import mass_matrix, solve_spd
 from myoarm.sim.motor import SensorNoise
 
 __all__ = ["Plant", "SensorNoise", "ServoMount"]
@@ -60,51 +62,11 @@ class ServoMount:
 
 
 @numba.njit(cache=True)
-def _solve(a, b, n):
-    """Solve a x = b in place (b ← x) for a small SPD matrix (Gaussian elimination)."""
-    for k in range(n):
-        for i in range(k + 1, n):
-            f = a[i, k] / a[k, k]
-            for j in range(k, n):
-                a[i, j] -= f * a[k, j]
-            b[i] -= f * b[k]
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= a[i, j] * b[j]
-        b[i] = s / a[i, i]
-
-
-@numba.njit(cache=True)
-def _mass(geom, env, moving, armature, theta, q, m, scratch):
-    """M(q) + diag(armature) into m (dof, dof); theta holds the fixed angles."""
-    nj = theta.shape[0]
-    dof = moving.shape[0]
-    for k in range(dof):
-        theta[moving[k]] = q[k]
-    zd = scratch[0]
-    acc = scratch[1]
-    tau = scratch[2]
-    for i in range(nj):
-        zd[i] = 0.0
-    for k in range(dof):
-        for i in range(nj):
-            acc[i] = 0.0
-        acc[moving[k]] = 1.0
-        rnea_sample(geom[:, 0], geom[:, 1], geom[:, 2], geom[:, 3], 0.0, 0.0, env[2],
-                    theta, zd, acc, tau)
-        for j in range(dof):
-            m[j, k] = tau[moving[j]]
-    for j in range(dof):
-        m[j, j] += armature[j]
-
-
-@numba.njit(cache=True)
 def _accel(geom, env, moving, armature, theta, q, qd, tq, m, scratch, qdd):
     """q̈ = (M + armature)⁻¹ (tq − h(q, q̇))."""
     nj = theta.shape[0]
     dof = moving.shape[0]
-    _mass(geom, env, moving, armature, theta, q, m, scratch)
+    mass_matrix(geom, env, moving, armature, theta, q, m, scratch)
     vel = scratch[0]
     acc = scratch[1]
     tau = scratch[2]
@@ -117,7 +79,7 @@ def _accel(geom, env, moving, armature, theta, q, qd, tq, m, scratch, qdd):
                 theta, vel, acc, tau)
     for j in range(dof):
         qdd[j] = tq[j] - tau[moving[j]]
-    _solve(m, qdd, dof)
+    solve_spd(m, qdd, dof)
 
 
 @numba.njit(cache=True)
@@ -189,10 +151,10 @@ def _step(geom, env, moving, limits, pp, ss, cmd, x, noise, inject, out, dt, fri
             q[j] = limits[1, j]
             into = max(qd[j], 0.0)
         if into != 0.0:
-            _mass(geom, env, moving, limits[2], theta, q, m, scratch)
+            mass_matrix(geom, env, moving, limits[2], theta, q, m, scratch)
             e = np.zeros(dof)
             e[j] = 1.0
-            _solve(m, e, dof)
+            solve_spd(m, e, dof)
             lam = -qd[j] / e[j]
             for k in range(dof):
                 qd[k] += lam * e[k]
@@ -387,7 +349,7 @@ class Plant:
         dof = self.arm.dof
         m = np.empty((dof, dof))
         theta = self._geom[:, 4].copy()
-        _mass(self._geom, self._env, self._moving, self._limits[2], theta, self._x[:dof], m,
+        mass_matrix(self._geom, self._env, self._moving, self._limits[2], theta, self._x[:dof], m,
               np.empty((3, len(theta))))
         qd = self._x[dof:]
         kinetic = 0.5 * qd @ m @ qd

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+
 from myoarm.host.dynamics.rnea import rnea_sample
-from myoarm.sim.plant import _mass, _solve
+from myoarm.sim.mass_matrix import mass_matrix, solve_spd
 
 _REST_RATE = 1e-2  # rad/s: a joint on its stop this slow is at rest there
 
@@ -33,7 +34,7 @@ def true_rows(geom, env, moving, limits, q, qd, tq, qdd, tau_arm):
     acc = np.zeros(nj)
     tau = np.empty(nj)
     for r in range(q.shape[0]):
-        _mass(geom, env, moving, limits[2], theta, q[r], mfull, scratch)
+        mass_matrix(geom, env, moving, limits[2], theta, q[r], mfull, scratch)
         for i in range(nj):
             vel[i] = 0.0
             acc[i] = 0.0
@@ -56,7 +57,7 @@ def true_rows(geom, env, moving, limits, q, qd, tq, qdd, tau_arm):
                     m[i, j] = 0.0 if held[i] or held[j] else mfull[i, j]
                 if held[i]:
                     m[i, i] = 1.0
-            _solve(m, k, dof)
+            solve_spd(m, k, dof)
             changed = False
             for j in range(dof):
                 if side[j] == 0.0:

@@ -34,6 +34,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from myoarm.sim.plant import Plant
 
 FLUSH_S = 0.1  # s of simulated time between writes, when the wire is idle

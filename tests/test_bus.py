@@ -12,7 +12,9 @@ import time
 
 import pytest
 import serial
-from myoarm.host.bus.bus import SerialBus, SimBus, open_bus, parse_sim_url
+from sdk_retry import retry_timeouts
+
+from myoarm.host.bus.bus import Bus, SerialBus, backends, open_bus, register_backend
 from myoarm.host.bus.sdk import (
     BusError,
     CommCorrupt,
@@ -23,8 +25,8 @@ from myoarm.host.bus.sdk import (
     port_open_error,
     sdk_supports_baud,
 )
+from myoarm.sim.bus_backend import SimBus, parse_sim_url
 from myoarm.sim.process import SimProcess
-from sdk_retry import retry_timeouts
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
@@ -95,6 +97,28 @@ def test_url_forms():
     for url in ("", "  ", "socket://localhost:7777", "sim:?bogus=1"):
         with pytest.raises(ValueError, match="expected|unknown"):
             open_bus(url, 1_000_000)
+
+
+def test_backends_by_scheme():
+    # the emulator comes in through its entry point; a plug-in can register a scheme of its own
+    assert "sim" in backends()
+    opened = []
+
+    def opener(url, baud, args):
+        opened.append((url, baud, tuple(args)))
+        return SerialBus(sim.port, baud)
+
+    with SimProcess(["--noise", "0", "--baud", "57600"]) as sim:
+        register_backend("loopback", opener)
+        try:
+            with open_bus("loopback:?x=1", 57600, backend_args=["--seed", "1"]) as b:
+                assert isinstance(b, Bus) and b.path == sim.port
+                assert ok(lambda: b.ping(1))[0] == 1020
+        finally:
+            backends.__globals__["_BACKENDS"].pop("loopback")
+    assert opened == [("loopback:?x=1", 57600, ("--seed", "1"))]
+    with pytest.raises(ValueError, match="scheme"):
+        register_backend("Bad Scheme", opener)
 
 
 def test_sim_bus(bus):

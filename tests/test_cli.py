@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION
 from myoarm.host.io.estimate_csv import read_estimate_csv
 from myoarm.host.muscles.flags import MuscleFlag

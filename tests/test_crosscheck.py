@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 from builders import motor_command
+
 from myoarm.firmware_profiles import load_profile
 from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment, load_motion
 from myoarm.host.crosscheck import (

@@ -5,6 +5,7 @@ ServoBus. Group reads/writes and the SDK end to end: test_dispatch.py."""
 from __future__ import annotations
 
 import pytest
+
 from myoarm.firmware_profiles import load_profile
 from myoarm.sim.device import Servo
 from myoarm.sim.dispatch import Reply, ServoBus

@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 
 import dynamixel_sdk as sdk
+from test_device import XM, make_bus, readings, send, u16, write
+
 from myoarm.sim.device import Servo
 from myoarm.sim.dispatch import ServoBus
 from myoarm.sim.protocol import (
@@ -17,7 +19,6 @@ from myoarm.sim.protocol import (
     parse_fast_status,
     parse_status,
 )
-from test_device import XM, make_bus, readings, send, u16, write
 
 
 def three_servos():

@@ -5,6 +5,7 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from myoarm.host.muscles import curves as c
 from myoarm.host.muscles.activation import solve_activation
 from myoarm.host.muscles.equilibrium import OK, RUPTURE, SLACK, loaded_geometry, passive_equilibrium

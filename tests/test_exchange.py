@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+
 from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
 from myoarm.host.dynamics.motion import cosine_motion
 from myoarm.host.errors import InputError

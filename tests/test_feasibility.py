@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+
 from myoarm.firmware_profiles import load_profile
 from myoarm.host.config import CONFIG_DIR, DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment
 from myoarm.host.config import load_motion as _load_motion

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from myoarm.host.dynamics.motion import motion_acceleration, motion_angle, motion_velocity
 from myoarm.host.errors import InputError
 from myoarm.host.recording.filters import (

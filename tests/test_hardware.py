@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from myoarm.host.config import DEFAULT_ARM, load_arm
 from myoarm.host.config.hardware import (
     DEFAULT_HARDWARE,

@@ -9,18 +9,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from PIL import Image
+from test_render import H, W, rest_pose
+from test_view import _env, display, view  # noqa: F401 - the Xvfb fixture
+
+from myoarm.host.animation.frames import frames_from_log
 from myoarm.host.cli.main import main
 from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
 from myoarm.host.dynamics.kinematics import joint_positions
 from myoarm.host.recording.log import LogWriter, read_log
 from myoarm.host.render import hud as hudmod
-from myoarm.host.render.frames import GHOST_OFFSET, frames_from_log
+from myoarm.host.render.frames import GHOST_OFFSET
 from myoarm.host.render.geometry import build_instances
 from myoarm.host.render.hud import HudState
 from myoarm.host.render.scene import BACKGROUND, Camera
-from PIL import Image
-from test_render import H, W, rest_pose
-from test_view import _env, display, view  # noqa: F401 - the Xvfb fixture
 
 BG = np.round(np.array(BACKGROUND) * 255)
 GHOST_DQ = np.radians(30.0)
@@ -168,7 +170,8 @@ def test_view_log_screenshot_shows_the_ghost(display, tmp_path, arm, pose_log): 
 
 
 def test_g_toggles_the_ghost_in_the_window(display, monkeypatch, arm, pose_log):  # noqa: F811
-    from myoarm.host.render.window import Viewer, build_log_animation, open_window
+    from myoarm.host.animation.animations import build_log_animation
+    from myoarm.host.render.window import Viewer, open_window
 
     path, q, cmd = pose_log
     uv = ghost_point(arm, q, cmd)

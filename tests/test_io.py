@@ -6,6 +6,7 @@ import types
 
 import numpy as np
 import pytest
+
 from myoarm.host.config import DEFAULT_ARM, load_arm
 from myoarm.host.io.atomic import atomic_path, atomic_write
 from myoarm.host.io.estimate_csv import estimate_columns, read_estimate_csv, write_estimate_csv

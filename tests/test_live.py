@@ -13,6 +13,8 @@ import time
 import numpy as np
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+from sdk_retry import expect
+
 from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.config import DEFAULT_ARM, load_arm, load_motion
@@ -23,7 +25,6 @@ from myoarm.host.live.loop import LiveOptions, run_live
 from myoarm.host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_session
 from myoarm.host.recording.log import LogWriter, read_log
 from myoarm.sim.process import SimProcess
-from sdk_retry import expect
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
@@ -58,7 +59,7 @@ def at_cycle(n, action):
 def live_run(tmp_path, sim_args=(), on_cycle=None, motion=None, rate=200.0):
     """run_live on an emulator child; on_cycle(record, bus) may inject faults."""
     log_path = tmp_path / "run.jsonl"
-    with open_bus("sim", 1_000_000, sim_args=["--seed", "2", *sim_args]) as bus:
+    with open_bus("sim", 1_000_000, backend_args=["--seed", "2", *sim_args]) as bus:
         servos = ArmServos(bus, sim_hardware(ARM))
         servos.connect()
         log = LogWriter(log_path, {"joints": list(ARM.joint_names)})
@@ -85,8 +86,10 @@ def test_servo_demo_run_tracks_and_logs_every_cycle(tmp_path):
     err = np.degrees(log.cycles.q[motion] - log.cycles.cmd_q[motion])
     assert np.all(np.sqrt(np.nanmean(err**2, axis=0)) <= TRACK_RMS_DEG)
     assert np.all(np.nanpercentile(np.abs(err), 95, axis=0) <= TRACK_P95_DEG)
-    assert set(log.metadata) >= {"arm", "hardware", "motion", "servos", "baud", "start_utc",
-                                 "software", "joints"}
+    meta = log.metadata.to_json()
+    assert set(meta) >= {"arm", "hardware", "motion", "servos", "baud", "start_utc", "software",
+                         "joints"}
+    assert log.metadata.servo_models == ("XM430-W350", "XM430-W350")
     assert "cycles at" in out.getvalue() and str(outcome.log) in out.getvalue()
 
 

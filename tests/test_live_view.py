@@ -24,13 +24,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from myoarm.host.live.follow import _view_inputs
-from myoarm.host.live.overlay import LiveEstimate, LogFollower, RunningRms, torque_per_unit
+from test_view import _env, display  # noqa: F401 - the Xvfb fixture
+
+from myoarm.host.live.live_estimate import LiveEstimate, RunningRms, torque_per_unit
 from myoarm.host.live.session import LiveRequest
-from myoarm.host.live.viewed import run_viewed
+from myoarm.host.live.view_process import _view_inputs
+from myoarm.host.live.with_view import run_viewed
+from myoarm.host.recording.follower import LogFollower
 from myoarm.host.recording.log import LogWriter, read_log
 from myoarm.host.render.scene import BACKGROUND
-from test_view import _env, display  # noqa: F401 - the Xvfb fixture
 
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)  # real time on a VM that stalls
 
@@ -137,7 +139,7 @@ def test_replay_of_the_live_log_writes_the_torque_cross_check(offscreen_run, tmp
 
     _, _, tmp, _ = offscreen_run
     log = read_log(tmp / "live.jsonl")
-    assert (tmp / log.metadata["emulator_truth"]).is_file()
+    assert (tmp / log.metadata.emulator_truth).is_file()
     assert main(["replay", str(tmp / "live.jsonl"), "--csv", str(tmp_path / "est.csv")]) == 0
     err = capsys.readouterr().err
     assert "torque cross-check" in err and "emulator truth" in err
@@ -188,7 +190,7 @@ def test_follower_keeps_partial_lines_and_sees_the_end(tmp_path):
            "qd": [0.0, 0.0], "cur": [0.1, 0.2], "missing": [False, True], "retries": 0,
            "bus_errors": {}, "overrun": False}
     writer.write_cycle(rec)
-    assert follower.poll()[0]["q"] == [0.0, None] and follower.metadata["rate_hz"] == 200.0
+    assert follower.poll()[0]["q"] == [0.0, None] and follower.metadata.rate_hz == 200.0
     with open(path, "ab") as fh:  # a line the writer has only half written
         fh.write(b'{"t":0.02,"cycle":1,')
     assert follower.poll() == []
@@ -255,7 +257,7 @@ def test_a_signal_ends_the_windowed_run_and_its_window(display, tmp_path, sig): 
 
 
 def _view_children() -> list[int]:
-    """PIDs of this process's host.live.follow children."""
+    """PIDs of this process's view-process children."""
     me = os.getpid()
     pids = []
     for entry in Path("/proc").iterdir():
@@ -267,7 +269,7 @@ def _view_children() -> list[int]:
         except OSError:
             continue
         ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == me and b"myoarm.host.live.follow" in cmd:
+        if ppid == me and b"myoarm.host.live.view_process" in cmd:
             pids.append(int(entry.name))
     return pids
 

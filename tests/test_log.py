@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,9 +17,13 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from myoarm.host.cli.main import main
+from myoarm.host.config import DEFAULT_ARM, load_arm
 from myoarm.host.recording.export import csv_header, write_csv
 from myoarm.host.recording.log import COLUMNS, FORMAT, LogFormatError, LogWriter, read_log
+from myoarm.host.recording.metadata import ConfigRecord, RunMetadata
+from myoarm.host.recording.reader import recorded_arm
 
 JOINTS = ["J1", "J2"]
 CSV_HEADER = "t,cmd_q_J1,cmd_q_J2,q_J1,q_J2,qd_J1,qd_J2,cur_J1,cur_J2,missing"
@@ -76,8 +81,8 @@ def test_round_trip(tmp_path):
     assert log.format == FORMAT and log.columns == COLUMNS
     assert not log.truncated and log.truncation == ""
     assert log.joints == ("J1", "J2")
-    assert log.metadata["arm"]["toml"] == "a = 1  # 20 °\n"
-    assert log.metadata["software"]["myoarm"]  # filled in by the writer
+    assert log.metadata.arm.toml == "a = 1  # 20 °\n"
+    assert log.metadata.software.myoarm  # filled in by the writer
     assert log.summary == {"cycles": 8, "stopped_by": "completed", "jitter_ms": None}
     check_cycles(log, recs)
     assert log.cycles.cmd_q.shape == (8, 2) and log.cycles.missing.dtype == bool
@@ -155,7 +160,7 @@ def test_cut_at_every_byte_still_loads(tmp_path):
             assert log.joints == ("J1", "J2")
             check_cycles(log, recs[:complete])
         else:
-            assert log.joints == () and log.metadata == {}
+            assert log.joints == () and log.metadata == RunMetadata(joints=())
         assert (log.summary is not None) == (offset >= ends[4]), offset
     assert not read_log(full).truncated
 
@@ -241,6 +246,45 @@ def test_not_a_log(tmp_path, content, line):
     assert isinstance(info.value, ValueError)
     assert str(path) in str(info.value) and f"line {line}:" in str(info.value)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("rate_hz", "fast", "metadata.rate_hz: expected a number"),
+    ("arm", {"name": "x", "path": 3}, "metadata.arm.path: expected a string"),
+    ("environment", {"gravity_m_s2": [0, "down", 0]}, "metadata.environment.gravity_m_s2"),
+    ("servos", {"servos": [{"joint": "J1", "servo_id": 1}]}, "servos.servos[0].model_name"),
+    ("start_monotonic", float("inf"), "a finite number"),
+])
+def test_metadata_of_the_wrong_kind_names_the_key(tmp_path, key, value, needle):
+    path = tmp_path / "x.jsonl"
+    header = {"format": FORMAT, "columns": COLUMNS, "metadata": {**metadata(), key: value}}
+    path.write_text(json.dumps(header) + "\n")
+    with pytest.raises(LogFormatError, match=re.escape(needle)) as info:
+        read_log(path)
+    assert str(path) in str(info.value) and "line 1:" in str(info.value)
+
+
+def test_metadata_record_round_trip_keeps_unknown_keys(tmp_path):
+    path = tmp_path / "a.jsonl"
+    write_log(path, n=2, bench="bus", note={"any": [1, 2]})
+    meta = read_log(path).metadata
+    assert meta.extra == {"bench": "bus", "note": {"any": [1, 2]}}
+    assert meta.rate_hz == 200.0 and meta.arm.name == "thesis" and meta.servos is None
+    header = json.loads(path.read_text().splitlines()[0])["metadata"]
+    assert RunMetadata.from_json(header).to_json() == header
+    assert RunMetadata.from_json(header) == meta
+
+
+def test_recorded_arm_from_the_text_the_log_carries(tmp_path):
+    # a log from another machine: the arm file is not here, its text in the log is
+    arm_text = DEFAULT_ARM.read_text().replace("mass_kg = 0.5", "mass_kg = 0.65", 1)
+    gone = RunMetadata(joints=("J1", "J2"),
+                       arm=ConfigRecord("heavy", str(tmp_path / "gone.toml"), arm_text))
+    arm = recorded_arm(gone)
+    assert arm.links[0].mass == pytest.approx(0.65) and arm.source == tmp_path / "gone.toml"
+    there = RunMetadata(joints=("J1", "J2"), arm=ConfigRecord("thesis", str(DEFAULT_ARM)))
+    assert recorded_arm(there) == load_arm(DEFAULT_ARM)
+    assert recorded_arm(RunMetadata(joints=("J1", "J2"))) == load_arm(DEFAULT_ARM)
 
 
 def test_damaged_middle_line_names_the_line(tmp_path):

@@ -7,6 +7,7 @@ import math
 import pickle
 
 import pytest
+
 from myoarm.host.config import (
     CONFIG_DIR,
     DEFAULT_ARM,

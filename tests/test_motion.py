@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from myoarm.host.config.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
 from myoarm.host.dynamics.motion import (
     cosine_motion,

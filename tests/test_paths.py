@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from myoarm.host.config import DEFAULT_ARM, load_arm
 from myoarm.host.muscles.paths import muscle_path, path_length_and_moment_arm
 

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from builders import motor_command
+
 from myoarm.firmware_profiles import Item, MotorFigures, Profile
 from myoarm.host.config.load import DEFAULT_ARM, load_arm, load_environment
 from myoarm.sim.motor import ACC_UNIT_TICKS, TICKS_PER_RAD, VEL_UNIT, VEL_UNIT_TICKS

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
+
 from myoarm.firmware_profiles import (
     PROFILE_DIR,
     decode,

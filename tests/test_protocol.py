@@ -9,6 +9,7 @@ import pytest
 from dynamixel_sdk import Protocol2PacketHandler
 from hypothesis import given
 from hypothesis import strategies as st
+
 from myoarm.sim.protocol import (
     BROADCAST_ID,
     CrcError,

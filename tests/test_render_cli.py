@@ -10,13 +10,15 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
+
+from myoarm.host.animation.frames import frames_from_log, frames_from_motion, nearest
 from myoarm.host.cli.main import main
 from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
 from myoarm.host.dynamics.motion import cosine_motion
 from myoarm.host.recording.log import LogWriter, read_log
 from myoarm.host.render import grid
-from myoarm.host.render.frames import frame_instances, frames_from_log, frames_from_motion, nearest
-from PIL import Image
+from myoarm.host.render.frames import frame_instances
 
 SIZE = (160, 120)
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from PIL import Image
+
 from myoarm.host.cli.main import main
 from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
 from myoarm.host.dynamics.motion import cosine_motion
@@ -36,7 +38,6 @@ from myoarm.host.replay.pipeline import (
     offline_motion,
     replay,
 )
-from PIL import Image
 
 ARM = load_arm(DEFAULT_ARM)
 MOTION = load_motion(DEFAULT_MOTION, ARM)

@@ -9,6 +9,7 @@ import pytest
 from builders import thesis_arm
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from myoarm.host.dynamics.kinematics import joint_positions, link_angles
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.model.arm import Arm, Environment, Joint, Link

@@ -10,8 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import myoarm.host.bus.scan as scan_module
 import pytest
+from sdk_retry import retry_timeouts
+
+import myoarm.host.bus.scan as scan_module
 from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.scan import Found, default_bauds, scan
 from myoarm.host.bus.sdk import StatusError
@@ -21,7 +23,6 @@ from myoarm.host.cli.main import main
 from myoarm.host.config import DEFAULT_ARM, load_arm
 from myoarm.host.config.hardware import DEFAULT_HARDWARE, sim_hardware
 from myoarm.sim.process import SimProcess
-from sdk_retry import retry_timeouts
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.

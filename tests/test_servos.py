@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from sdk_retry import retry_timeouts
+
 from myoarm.firmware_profiles import load_profile
-from myoarm.host.bus.bus import SimBus, open_bus
+from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.sdk import CommCorrupt, CommTimeout
 from myoarm.host.bus.servos import (
     ArmServos,
@@ -23,7 +25,7 @@ from myoarm.host.bus.servos import (
 )
 from myoarm.host.config import DEFAULT_ARM, load_arm
 from myoarm.host.config.hardware import sim_hardware
-from sdk_retry import retry_timeouts
+from myoarm.sim.bus_backend import SimBus
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.

@@ -8,9 +8,10 @@ import time
 
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+from sdk_retry import expect
+
 from myoarm.firmware_profiles import load_profile
 from myoarm.sim.process import SimProcess
-from sdk_retry import expect
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.

@@ -21,8 +21,9 @@ from dynamixel_sdk import (
     PacketHandler,
     PortHandler,
 )
-from myoarm.sim.process import SimProcess
 from sdk_retry import expect
+
+from myoarm.sim.process import SimProcess
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.

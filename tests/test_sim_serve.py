@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+
 from myoarm.sim.process import SimProcess
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms

@@ -6,9 +6,10 @@ import time
 
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+from sdk_retry import expect
+
 from myoarm.sim.process import SimProcess
 from myoarm.sim.wire import transmit_time
-from sdk_retry import expect
 
 # Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
 # (see tests/sdk_retry.py): a failure is run again, twice, before it counts.

@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
 from myoarm.host.dynamics.kinematics import joint_positions
 from myoarm.host.dynamics.motion import cosine_motion, sample_times
@@ -147,7 +148,8 @@ def test_time_outside_the_motion_is_a_user_error():
 
 def test_keys_and_mouse_drive_the_viewer(display, monkeypatch, arm):
     """In-process: the handlers switch environment, pause, step, orbit, zoom, pan, reset."""
-    from myoarm.host.render.window import Viewer, build_animation, open_window
+    from myoarm.host.animation.animations import build_animation
+    from myoarm.host.render.window import Viewer, open_window
 
     monkeypatch.setenv("DISPLAY", display)
     motion = load_motion(DEFAULT_MOTION, arm)

@@ -1,40 +1,91 @@
-"""The bus interface and its factory: a real serial port, or the emulator in a child process.
+"""The bus interface, the serial backend and the factory that picks a backend by URL scheme.
 
-`open_bus(url, baud)` picks the backend from the URL, as pySerial's `serial_for_url` does:
+`open_bus(url, baud)` works as pySerial's `serial_for_url` does: a device path is a serial port,
+`SCHEME` or `SCHEME:…` goes to the backend registered for SCHEME. The emulator registers `sim`
+(entry point group "myoarm.bus_backends"; see myoarm.sim.bus_backend):
 
     sim                          the emulator (`myoarm sim serve`) in a child process
-    sim:?env=B&seed=3&noise=0    the same with serve options (see SIM_OPTIONS)
+    sim:?env=B&seed=3&noise=0    the same with serve options
     /dev/ttyUSB0, /dev/pts/4 …   a device path: a U2D2, or a pty served by `myoarm sim serve`
 
-Both backends go through the same `SerialBus` code: the emulator's pty is opened exactly as
-a U2D2 would be. Every method raises `host.bus.sdk.BusError` subclasses; one thread owns a bus.
+Every backend hands out a `Bus`; the emulator's pty is opened exactly as a U2D2 would be. Every
+method raises `myoarm.host.bus.sdk.BusError` subclasses; one thread owns a bus.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from typing import Literal
-from urllib.parse import parse_qsl
+import re
+from collections.abc import Callable, Iterable, Sequence
+from importlib.metadata import entry_points
+from typing import Protocol, runtime_checkable
 
 from myoarm.host.bus.sdk import SdkPort, SyncResult
 
-URL_FORMS = "'sim', 'sim:?KEY=VALUE&…' or a device path such as /dev/ttyUSB0"
-# Query keys of a sim: URL → `myoarm sim serve` options (repeatable ones may appear twice).
-SIM_OPTIONS = {
-    "arm": "--arm", "env": "--env", "servos": "--servos", "seed": "--seed", "noise": "--noise",
-    "drop": "--drop", "corrupt": "--corrupt", "latency_ms": "--latency-ms",
-    "silent": "--silent", "overload": "--overload", "hangup_after": "--hangup-after",
-}
-_REPEATABLE = {"silent", "overload"}
+ENTRY_POINT_GROUP = "myoarm.bus_backends"
+_SCHEME = re.compile(r"^([a-z][a-z0-9+.-]*)(?::|$)")
 
 
-class Bus:
-    """A Protocol 2.0 bus: the `SdkPort` calls plus where it is (`path`, `baud`, `kind`)."""
+@runtime_checkable
+class Bus(Protocol):
+    """A Protocol 2.0 bus: what the driver (servos.py, scan.py, setup.py) uses of one."""
 
-    kind: Literal["serial", "sim"] = "serial"
+    kind: str  # "serial", or the backend's scheme
+    path: str  # the device the bytes go through
+    baud: int
+    closed: bool
 
-    def __init__(self, port: SdkPort) -> None:
-        self._port = port
+    def close(self) -> None: ...
+    def __enter__(self) -> Bus: ...
+    def __exit__(self, *exc) -> None: ...
+    def set_baud(self, bps: int) -> None: ...
+    def ping(self, sid: int) -> tuple[int, int]: ...
+    def broadcast_ping(self) -> dict[int, tuple[int, int]]: ...
+    def read(self, sid: int, addr: int, size: int) -> tuple[bytes, bool]: ...
+    def write(self, sid: int, addr: int, size: int, value: int) -> bool: ...
+    def write_no_reply(self, sid: int, addr: int, size: int, value: int) -> None: ...
+    def sync_write(self, addr: int, size: int, values: dict[int, bytes]) -> None: ...
+    def sync_write_packet(self, addr: int, size: int, values: dict[int, bytes]) -> bytes: ...
+    def send_packet(self, packet: bytes) -> None: ...
+    def sync_read(self, addr: int, size: int, ids: Iterable[int], fast: bool) -> SyncResult: ...
+    def reboot(self, sid: int) -> None: ...
+    def factory_reset(self, sid: int, option: int) -> None: ...
+
+
+# opener(url, baud, backend_args) -> Bus; ValueError (one line) for a URL it cannot take
+Opener = Callable[[str, int, Sequence[str]], Bus]
+_BACKENDS: dict[str, Opener] = {}
+
+
+def register_backend(scheme: str, opener: Opener) -> None:
+    """Serve URLs `scheme` and `scheme:…` with `opener` (a plug-in may call this instead of
+    declaring an entry point)."""
+    if not _SCHEME.fullmatch(scheme):
+        raise ValueError(f"bus URL scheme {scheme!r}: expected lowercase letters, digits, +.-")
+    _BACKENDS[scheme] = opener
+
+
+def backends() -> dict[str, Opener]:
+    """Every known scheme → opener: registered ones and the entry points of installed packages."""
+    found = dict(_BACKENDS)
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep.load())
+    return found
+
+
+def url_forms() -> str:
+    schemes = sorted(backends())
+    named = ", ".join(f"{s!r}, {s + ':?KEY=VALUE&…'!r}" for s in schemes)
+    return f"{named + ' or ' if named else ''}a device path such as /dev/ttyUSB0"
+
+
+class SerialBus:
+    """A serial device: a U2D2 / USB adapter, or any pty (e.g. `myoarm sim serve`), through the
+    SDK leaf. Backends that serve a bus of their own (the emulator) subclass it."""
+
+    kind = "serial"
+
+    def __init__(self, path: str, baud: int) -> None:
+        self._port = SdkPort(path, baud)
 
     @property
     def path(self) -> str:
@@ -99,76 +150,16 @@ class Bus:
         self._port.factory_reset(sid, option)
 
 
-class SerialBus(Bus):
-    """A serial device: a U2D2 / USB adapter, or any pty (e.g. `myoarm sim serve`)."""
-
-    kind = "serial"
-
-    def __init__(self, path: str, baud: int) -> None:
-        super().__init__(SdkPort(path, baud))
-
-
-class SimBus(SerialBus):
-    """The emulator started in a child process (`myoarm sim serve SERVE_ARGS --baud BAUD`),
-    opened through its pty like any serial device. `.sim` is the SimProcess (ground truth,
-    faults); close() also stops the child."""
-
-    kind = "sim"
-
-    def __init__(self, serve_args: Sequence[str] = (), baud: int = 1_000_000) -> None:
-        from myoarm.sim.process import SimProcess
-
-        self.sim = SimProcess([*serve_args, "--baud", str(baud)])
-        try:
-            super().__init__(self.sim.port, baud)
-        except BaseException:
-            self.sim.close()
-            raise
-
-    def close(self) -> None:
-        try:
-            super().close()
-        finally:
-            self.sim.close()
-
-
-def parse_sim_url(url: str) -> list[str] | None:
-    """`myoarm sim serve` arguments of a sim URL; None when `url` is not one."""
-    if url == "sim":
-        return []
-    if not url.startswith("sim:"):
-        return None
-    rest = url[4:]
-    if rest and not rest.startswith("?"):
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}")
-    args: list[str] = []
-    seen: set[str] = set()
-    try:
-        pairs = parse_qsl(rest[1:], keep_blank_values=True, strict_parsing=bool(rest[1:]))
-    except ValueError:
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}") from None
-    for key, value in pairs:
-        name = key.replace("-", "_")
-        if name not in SIM_OPTIONS:
-            raise ValueError(f"bus URL {url!r}: unknown option {key!r} (known: "
-                             f"{', '.join(SIM_OPTIONS)}; the baud rate is the bus's own)")
-        if name in seen and name not in _REPEATABLE:
-            raise ValueError(f"bus URL {url!r}: option {key!r} given twice")
-        if not value:
-            raise ValueError(f"bus URL {url!r}: option {key!r} needs a value")
-        seen.add(name)
-        args += [SIM_OPTIONS[name], value]
-    return args
-
-
-def open_bus(url: str, baud: int, *, sim_args: Sequence[str] = ()) -> Bus:
-    """The bus at `url` (see the module docstring) at `baud` bit/s. For the emulator, the
-    servos start at `baud` and `sim_args` are appended to the URL's serve options."""
+def open_bus(url: str, baud: int, *, backend_args: Sequence[str] = ()) -> Bus:
+    """The bus at `url` (see the module docstring) at `baud` bit/s. `backend_args` go to a
+    backend that starts a bus of its own (the emulator's serve options); a device ignores them."""
     if not isinstance(url, str) or not url.strip():
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}")
-    serve = parse_sim_url(url)
-    if serve is not None:
-        return SimBus([*serve, *sim_args], baud)
+        raise ValueError(f"bus URL {url!r}: expected {url_forms()}")
     if "://" in url:  # pySerial's socket:// rfc2217:// … are not served here
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}")
+        raise ValueError(f"bus URL {url!r}: expected {url_forms()}")
+    m = _SCHEME.match(url)
+    if m and "/" not in url.split(":", 1)[0]:
+        opener = backends().get(m.group(1))
+        if opener is not None:
+            return opener(url, baud, tuple(backend_args))
     return SerialBus(url, baud)

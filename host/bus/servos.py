@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
+
 from myoarm.firmware_profiles import (
     decode,
     encode,
@@ -31,6 +32,7 @@ from myoarm.firmware_profiles import (
     torque_factors,
     value_range,
 )
+from myoarm.host.bus.report import ConnectReport, ServoInfo
 from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError
 
 if TYPE_CHECKING:
@@ -65,25 +67,6 @@ class LimitError(ValueError):
         self.lower_deg, self.upper_deg = lower_deg, upper_deg
         super().__init__(f"{joint}: {angle_deg:.6g} deg is outside the joint's limits "
                          f"[{lower_deg:.6g}, {upper_deg:.6g}] deg")
-
-
-@dataclass(frozen=True)
-class ServoInfo:
-    joint: str
-    servo_id: int
-    model_name: str
-    model_number: int
-    firmware: int
-
-
-@dataclass(frozen=True)
-class ConnectReport:
-    path: str
-    baud: int
-    servos: tuple[ServoInfo, ...]  # in joint order
-    fast_sync_read: bool  # every servo's profile and firmware allow FAST_SYNC_READ
-    warnings: list[str]  # one line each, with the fix
-    retries: int  # pings repeated after a lost reply
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
+
+from myoarm.host.io.argtypes import positive_rate
 
 PROG = "myoarm"
 MAX_SAMPLES = 10_000_001  # one motion at most this many samples (guards --rate typos)
@@ -44,38 +45,6 @@ def flag_lines() -> list[str]:
     from myoarm.host.muscles.flags import describe_flags
 
     return describe_flags().splitlines()
-
-
-def positive_rate(text: str) -> float:
-    """--rate: a finite number of samples per second > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected a sampling rate in Hz (a number > 0), got {text!r}"
-        ) from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(
-            f"the sampling rate must be a finite number of Hz > 0, got {text!r}"
-        )
-    return value
-
-
-def sample_count(minimum: int) -> Any:
-    """An integer option ≥ minimum that also accepts 1e6-style spellings."""
-
-    def parse(text: str) -> int:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-        if not math.isfinite(value) or value != int(value) or value < minimum:
-            raise argparse.ArgumentTypeError(
-                f"expected a whole number ≥ {minimum}, got {text!r}"
-            )
-        return int(value)
-
-    return parse
 
 
 def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True) -> None:
@@ -168,23 +137,3 @@ def check_output_dir(path: Path) -> None:
     if path.exists() and not path.is_dir():
         raise NotADirectoryError(20, "exists and is not a directory (--out DIR)", str(path))
     check_output_file(path / "x")
-
-
-def stderr_console() -> Any:
-    from rich.console import Console
-
-    return Console(file=sys.stderr)
-
-
-MAX_SIZE = 8192  # px per side of a rendered frame or window
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """--size WxH in pixels."""
-    parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, got {text!r}")
-    w, h = (int(p) for p in parts)
-    if not (0 < w <= MAX_SIZE and 0 < h <= MAX_SIZE):
-        raise argparse.ArgumentTypeError(f"width and height must be 1…{MAX_SIZE} px, got {text!r}")
-    return w, h

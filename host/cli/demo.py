@@ -7,7 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
+from myoarm.host.cli.common import PROG, HelpFormatter
+from myoarm.host.io.argtypes import parse_size, positive_rate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from myoarm.host.errors import InputError
     from myoarm.host.live.demo import run_demo
-    from myoarm.host.live.viewed import ViewError
+    from myoarm.host.live.with_view import ViewError
     from myoarm.host.render.offscreen import RenderError
 
     if args.window is not True and (args.size[0] % 2 or args.size[1] % 2):

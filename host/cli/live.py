@@ -7,7 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, parse_size, positive_rate
+from myoarm.host.cli.common import PROG, HelpFormatter
+from myoarm.host.io.argtypes import parse_size, positive_rate
 
 EXIT_INTERRUPTED = 130
 EXIT_RUN_FAILED = 1
@@ -106,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_view:
         outcome = run_session(request, out=sys.stdout)
     else:
-        from myoarm.host.live.viewed import ViewError, run_viewed
+        from myoarm.host.live.with_view import ViewError, run_viewed
 
         try:
             outcome, stats = run_viewed(request, sys.stdout, size=args.size, hud=args.hud,

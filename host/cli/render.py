@@ -11,8 +11,8 @@ from myoarm.host.cli.common import (
     add_model_arguments,
     check_output_dir,
     check_output_file,
-    parse_size,
 )
+from myoarm.host.io.argtypes import parse_size
 
 MAX_FRAMES = 100_000
 MIN_STEP = 0.001  # s: frame names are whole milliseconds
@@ -66,6 +66,7 @@ def positive_fps(text: str) -> float:
 def frame_times(start, stop, step, duration: float):
     """START, START + STEP, … up to STOP inclusive (defaults 0 and the duration)."""
     import numpy as np
+
     from myoarm.host.errors import InputError
 
     start = 0.0 if start is None else start
@@ -119,11 +120,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from myoarm.host.animation.frames import frames_from_log, frames_from_motion, log_span
     from myoarm.host.cli.common import load_inputs
     from myoarm.host.config import load_environment
     from myoarm.host.errors import InputError
     from myoarm.host.muscles.estimator import EstimatorOptions
-    from myoarm.host.render.frames import frames_from_log, frames_from_motion, log_span
     from myoarm.host.render.output import render_frames
 
     check_output_dir(args.out)

@@ -6,14 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from myoarm.host.cli.common import (
-    PROG,
-    HelpFormatter,
-    check_output_dir,
-    check_output_file,
-    parse_size,
-)
+from myoarm.host.cli.common import PROG, HelpFormatter, check_output_dir, check_output_file
 from myoarm.host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
+from myoarm.host.io.argtypes import parse_size
 
 FALLBACK_ENV = "B"
 DEFAULT_SIZE = (1280, 720)
@@ -187,8 +182,8 @@ def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
     from myoarm.host.errors import InputError
 
     truth = None
-    name = log.metadata.get("emulator_truth")
-    if isinstance(name, str) and (log.path.parent / name).is_file():
+    name = log.metadata.emulator_truth
+    if name is not None and (log.path.parent / name).is_file():
         truth = read_truth(log.path.parent / name, arm)
     try:
         check = crosscheck_log(arm, env, log, truth)
@@ -219,8 +214,8 @@ def _write_sto(path: Path, arm, states) -> Path:
 def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
                   env_name: str) -> list[Path]:
     """Render the replay's frames at --times into out/frame_<ms>.png (and the MP4)."""
+    from myoarm.host.animation.frames import frames_from_replay, log_span
     from myoarm.host.errors import InputError
-    from myoarm.host.render.frames import frames_from_replay, log_span
 
     start, stop, step = times_arg if times_arg is not None else (None, None, DEFAULT_STEP)
     times = frame_times(start, stop, step, log_span(extras.source)[1])
@@ -240,8 +235,8 @@ def replay_animation(arm, source, spec: str):
     (host.render.window.build_log_animation); no ghost unless the source is a log."""
     import dataclasses
 
+    from myoarm.host.animation.animations import build_log_animation
     from myoarm.host.config import load_environments
-    from myoarm.host.render.window import build_log_animation
 
     envs, _ = load_environments(spec)
     animation = build_log_animation(arm, source, envs)

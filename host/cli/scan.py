@@ -44,11 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from myoarm.host.bus.scan import scan
-    from myoarm.host.cli.common import stderr_console
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
     from rich.table import Table
+
+    from myoarm.host.bus.scan import scan
+    from myoarm.host.io.console import stderr_console
 
     err = stderr_console()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

@@ -35,14 +35,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
     from myoarm.host.bus.bus import open_bus
     from myoarm.host.bus.servos import ArmServos
     from myoarm.host.bus.setup import apply_setup, plan_setup
-    from myoarm.host.cli.common import stderr_console
     from myoarm.host.config import DEFAULT_ARM, load_arm
     from myoarm.host.config.hardware import load_hardware
-    from rich.console import Console
-    from rich.table import Table
+    from myoarm.host.io.console import stderr_console
 
     arm = load_arm(args.arm or DEFAULT_ARM)
     hardware = load_hardware(args.hardware, arm).with_port(args.port)

@@ -7,13 +7,8 @@ import os
 import sys
 from pathlib import Path
 
-from myoarm.host.cli.common import (
-    PROG,
-    HelpFormatter,
-    add_model_arguments,
-    check_output_file,
-    parse_size,
-)
+from myoarm.host.cli.common import PROG, HelpFormatter, add_model_arguments, check_output_file
+from myoarm.host.io.argtypes import parse_size
 
 EPILOG = """\
 Keys:   space pause/resume · right/left step 10 ms when paused · 1/2/3 (or A/B/C)
@@ -72,16 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from myoarm.host.animation.animations import build_animation, build_log_animation
     from myoarm.host.cli.common import load_inputs
     from myoarm.host.config import load_environments
     from myoarm.host.errors import InputError
-    from myoarm.host.render.window import (
-        Viewer,
-        WindowError,
-        build_animation,
-        build_log_animation,
-        open_window,
-    )
+    from myoarm.host.render.window import Viewer, WindowError, open_window
 
     if args.screenshot is not None:
         check_output_file(args.screenshot)
@@ -90,8 +80,8 @@ def run(args: argparse.Namespace) -> int:
     inputs = load_inputs(args)
     envs, start = load_environments(args.env)
     if args.log is not None:
+        from myoarm.host.animation.frames import log_span
         from myoarm.host.recording.log import read_log
-        from myoarm.host.render.frames import log_span
 
         log = read_log(args.log)
         duration = log_span(log)[1]

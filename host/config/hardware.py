@@ -13,12 +13,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Literal
 
+from pydantic import Field
+
 from myoarm.firmware_profiles import known_models, load_profile, value_range
 from myoarm.host.config.builtin import builtin_file, resolve
 from myoarm.host.config.schema import Name, PathLike, Spec, load
 from myoarm.host.errors import ConfigError
 from myoarm.host.model.arm import Arm
-from pydantic import Field
 
 DEFAULT_HARDWARE = builtin_file("hardware", "xm430-pair")
 SIM_MODEL = "XM430-W350"  # the emulator's default servos (myoarm sim serve --servos)

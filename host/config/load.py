@@ -41,9 +41,10 @@ def _within(x: float, lo: float, hi: float) -> bool:
 # Arm.
 
 
-def load_arm(path: PathLike = DEFAULT_ARM) -> Arm:
-    """Load and check an arm file, or a built-in arm by name (docs/formats.md, "Arm file")."""
-    file, spec = load(resolve("arm", path), ArmSpec)
+def load_arm(path: PathLike = DEFAULT_ARM, *, text: str | None = None) -> Arm:
+    """Load and check an arm file, or a built-in arm by name (docs/formats.md, "Arm file");
+    with `text`, that text as the file `path` (a log's copy of the arm it was recorded with)."""
+    file, spec = load(path if text is not None else resolve("arm", path), ArmSpec, text)
     _unique(file, "joints", [j.name for j in spec.joints] + [spec.tip], "a joint (or tip) name")
     _unique(file, "links", [li.name for li in spec.links], "a link name")
     _unique(file, "muscles", [m.name for m in spec.muscles], "a muscle name")

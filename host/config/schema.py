@@ -15,8 +15,9 @@ import types
 from pathlib import Path
 from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
 
-from myoarm.host.errors import ConfigError
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from myoarm.host.errors import ConfigError
 
 PathLike = str | os.PathLike[str]
 S = TypeVar("S", bound=BaseModel)
@@ -109,9 +110,12 @@ REQUIRED_MUSCLE_KEYS = tuple(k for k in MuscleKeys.model_fields if k != "tendon_
 # Reading and shape validation.
 
 
-def read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path, text: str | None = None) -> dict[str, Any]:
+    """The TOML table of `path` (of `text` when given: a copy of the file kept elsewhere, e.g.
+    in a log; `path` then only names it in errors)."""
     try:
-        text = path.read_bytes().decode("utf-8")
+        if text is None:
+            text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(path, "", "an existing TOML file", "no such file") from None
     except IsADirectoryError:
@@ -208,6 +212,6 @@ def validate(model: type[S], data: dict[str, Any], file: Path) -> S:
     raise ConfigError(file, _key(loc), expected, got)
 
 
-def load(path: PathLike, model: type[Spec]) -> tuple[Path, Any]:
+def load(path: PathLike, model: type[Spec], text: str | None = None) -> tuple[Path, Any]:
     file = Path(path)
-    return file, validate(model, read_toml(file), file)
+    return file, validate(model, read_toml(file, text), file)

@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from myoarm.host.crosscheck.torque import CrossCheck
 from myoarm.host.io.atomic import atomic_path, atomic_write
 

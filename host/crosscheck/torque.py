@@ -39,11 +39,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from myoarm.firmware_profiles import Profile, load_profile, torque_factors
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.errors import InputError
 from myoarm.host.model.arm import Arm, Environment
 from myoarm.host.recording.filters import resample_uniform, window_length
+from myoarm.host.recording.metadata import RunMetadata
 from myoarm.host.recording.reader import Log
 from myoarm.host.replay.pipeline import offline_motion
 
@@ -64,15 +66,14 @@ def servo_torque(profiles: Sequence[Profile], cur) -> np.ndarray:
     return cur * factors
 
 
-def profiles_of_metadata(metadata: dict, where: object) -> list[Profile]:
+def profiles_of_metadata(metadata: RunMetadata, where: object) -> list[Profile]:
     """The servo profiles named by a log's metadata (servos.servos[k].model_name, in joint
     order); InputError naming `where` (the log) when they are missing."""
-    try:
-        models = [s["model_name"] for s in metadata["servos"]["servos"]]
-    except (KeyError, TypeError):
+    models = metadata.servo_models
+    if models is None:
         raise InputError(f"{where}: the metadata names no servo models "
-                         "(servos.servos[].model_name)") from None
-    joints = metadata.get("joints") or []
+                         "(servos.servos[].model_name)")
+    joints = metadata.joints
     if len(models) != len(joints):
         raise InputError(f"{where}: {len(models)} servos in the metadata for {len(joints)} "
                          "joints")
@@ -81,7 +82,7 @@ def profiles_of_metadata(metadata: dict, where: object) -> list[Profile]:
 
 def profiles_of_log(log: Log) -> list[Profile]:
     """The servo profiles of a log (`profiles_of_metadata`)."""
-    return profiles_of_metadata({**log.metadata, "joints": list(log.joints)}, log.path)
+    return profiles_of_metadata(log.metadata, log.path)
 
 
 # -- inverse dynamics of the measured motion --------------------------------------------------
@@ -104,8 +105,8 @@ class IdTorque:
 
 def log_rate(log: Log) -> float:
     """The log's loop rate: metadata rate_hz, else the median sample spacing."""
-    rate = log.metadata.get("rate_hz")
-    if isinstance(rate, int | float) and math.isfinite(rate) and rate > 0:
+    rate = log.metadata.rate_hz
+    if rate is not None and rate > 0:
         return float(rate)
     dt = np.diff(log.cycles.t)
     if dt.size == 0 or not np.median(dt) > 0:
@@ -324,7 +325,7 @@ def crosscheck_log(arm: Arm, env: Environment, log: Log, truth: Truth | None = N
     """The torque cross-check of a live log (and, against the emulator, its truth).
 
     profiles: the servos' (default: from the log's metadata). The truth is aligned by host
-    time: t_host = metadata["start_monotonic"] + t.
+    time: t_host = metadata.start_monotonic + t.
     """
     ident = id_torque_of_log(arm, env, log, window_s)
     c = log.cycles
@@ -337,8 +338,8 @@ def crosscheck_log(arm: Arm, env: Environment, log: Log, truth: Truth | None = N
     used = ident.trusted & motion
     tau_true = None
     if truth is not None:
-        start = log.metadata.get("start_monotonic")
-        if not isinstance(start, int | float):
+        start = log.metadata.start_monotonic
+        if start is None:
             raise InputError(f"{log.path}: no start_monotonic in the metadata: cannot align "
                              f"the truth {truth.path}")
         tau_true = truth.at(float(start) + ident.t)

@@ -12,6 +12,7 @@ take their constant Joint.angle via Arm.full_angles.
 from __future__ import annotations
 
 import numpy as np
+
 from myoarm.host.model.arm import Arm
 
 

@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+
 from myoarm.host.model.arm import Arm, Environment
 
 _CHUNK = 512  # samples per parallel work item in the batch kernel

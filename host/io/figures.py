@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from myoarm.host.io.atomic import atomic_path
 from myoarm.host.model.arm import Arm
 from myoarm.host.muscles.flags import MuscleFlag

@@ -11,7 +11,6 @@ contact sheet OUT/demo-sheet.png. The log goes into OUT too; every path is print
 from __future__ import annotations
 
 import datetime as dt
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -35,10 +34,6 @@ class DemoResult:
     extra: dict = field(default_factory=dict)
 
 
-def has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
 def demo_log_path(out_dir: Path) -> Path:
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
     return out_dir / f"demo-{stamp}.jsonl"
@@ -52,9 +47,11 @@ def run_demo(out_dir: Path, out: TextIO, *, env: str = "B", window: bool | None 
 
     out_dir = Path(out_dir)  # created with the log, once the run has passed its checks
     request = LiveRequest(env=env, rate_hz=rate_hz, log=demo_log_path(out_dir))
+    from myoarm.host.render.display import has_display
+
     windowed = has_display() if window is None else window
     if windowed:
-        from myoarm.host.live.viewed import run_viewed
+        from myoarm.host.live.with_view import run_viewed
 
         outcome, _ = run_viewed(request, out, size=size, exit_at_end=True,
                                 linger_s=LINGER_S)
@@ -72,10 +69,10 @@ def render_demo(log_path: Path, env: str, out_dir: Path, size: tuple[int, int] =
                 progress=None) -> tuple[Path, Path]:
     """The logged run replayed offscreen: OUT/demo.mp4 at VIDEO_FPS over the whole log and a
     SHEET_ROWS × SHEET_COLS contact sheet of evenly spaced moments (each tile with its HUD)."""
+    from myoarm.host.animation.frames import frames_from_replay, log_span
     from myoarm.host.config import load_environment
     from myoarm.host.recording.log import read_log
     from myoarm.host.recording.reader import recorded_arm
-    from myoarm.host.render.frames import frames_from_replay, log_span
     from myoarm.host.render.grid import compose, render_tiles, write_grid
     from myoarm.host.render.offscreen import OffscreenRenderer
     from myoarm.host.render.output import render_video

@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
 from myoarm.firmware_profiles import Profile
 from myoarm.host.dynamics.motion import cosine_motion, sample_times
 from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params

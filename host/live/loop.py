@@ -21,6 +21,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.dynamics.motion import cosine_motion
@@ -218,7 +219,8 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
 def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, stop) -> None:
     t0 = time.monotonic()
     # records are stamped from the log's origin (its metadata.start_monotonic), the grid from t0
-    origin = float(getattr(log, "metadata", {}).get("start_monotonic", t0))
+    start = getattr(getattr(log, "metadata", None), "start_monotonic", None)
+    origin = t0 if start is None else float(start)
     k = 0
     last_start = None
     last_command = None

@@ -13,14 +13,21 @@ from typing import TextIO
 from myoarm.firmware_profiles import load_profile
 from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.servos import ArmServos
-from myoarm.host.config import CONFIG_DIR, DEFAULT_ARM, load_arm, load_environment, load_motion
+from myoarm.host.config import DEFAULT_ARM, builtin_file, load_arm, load_environment, load_motion
 from myoarm.host.config.hardware import Hardware, load_hardware, sim_hardware
 from myoarm.host.errors import InputError
 from myoarm.host.live.feasibility import require_feasible
 from myoarm.host.live.loop import LiveOptions, LiveResult, run_live
-from myoarm.host.recording.log import LogWriter
+from myoarm.host.recording.log import LogWriter, software_version
+from myoarm.host.recording.metadata import (
+    ConfigRecord,
+    EnvironmentRecord,
+    MotionRecord,
+    RunMetadata,
+    SoftwareRecord,
+)
 
-DEFAULT_LIVE_MOTION = CONFIG_DIR / "motion" / "servo-demo.toml"
+DEFAULT_LIVE_MOTION = builtin_file("motion", "servo-demo")
 MAX_WIRE_FRACTION = 0.8  # a cycle may fill at most this much of the wire's time
 
 
@@ -73,29 +80,29 @@ def _sim_serve_args(hardware: Hardware, env: str, arm_path: str | None,
     return args + list(extra)
 
 
-def _metadata(arm, env, motion, hardware, connect_report, request, baud) -> dict:
-    from myoarm.host.recording.log import software_version
-
+def _metadata(arm, env, motion, hardware, connect_report, request, baud) -> RunMetadata:
     def text(path):
         return Path(path).read_text() if path else None
 
-    return {
-        "arm": {"name": arm.name, "path": str(arm.source), "toml": text(arm.source)},
-        "environment": {"name": env.name, "gravity_m_s2": list(env.gravity),
-                        "payload_kg": env.payload_mass, "path": str(env.source)},
-        "motion": {"name": motion.name, "path": str(motion.source), "toml": text(motion.source),
-                   "duration_s": motion.duration},
-        "hardware": {"name": hardware.name, "path": str(hardware.source) if hardware.source
-                     else None, "toml": text(hardware.source) if hardware.source else None},
-        "servos": dataclasses.asdict(connect_report),
-        "joints": list(arm.joint_names),
-        "backend": "sim" if request.sim else "serial",
-        "baud": baud,
-        "rate_hz": request.rate_hz,
-        "start_utc": dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
-        "start_monotonic": time.monotonic(),
-        "software": software_version(),
-    }
+    def where(path):
+        return str(path) if path else None
+
+    return RunMetadata(
+        joints=tuple(arm.joint_names),
+        rate_hz=request.rate_hz,
+        arm=ConfigRecord(arm.name, where(arm.source), text(arm.source)),
+        environment=EnvironmentRecord(env.name, tuple(env.gravity), env.payload_mass,
+                                      where(env.source)),
+        motion=MotionRecord(motion.name, where(motion.source), text(motion.source),
+                            motion.duration),
+        hardware=ConfigRecord(hardware.name, where(hardware.source), text(hardware.source)),
+        servos=connect_report,
+        backend="sim" if request.sim else "serial",
+        baud=baud,
+        start_utc=dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
+        start_monotonic=time.monotonic(),
+        software=SoftwareRecord(**software_version()),
+    )
 
 
 def _check_limits(hardware: Hardware, motion) -> None:
@@ -145,7 +152,7 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
         truth.parent.mkdir(parents=True, exist_ok=True)  # every check before this has passed
         extra += ("--truth", str(truth.resolve()))
     sim_args = _sim_serve_args(hardware, request.env, request.arm, extra)
-    with open_bus(url, baud, sim_args=sim_args) as bus:
+    with open_bus(url, baud, backend_args=sim_args) as bus:
         servos = ArmServos(bus, hardware)
         report = servos.connect()
         for warning in report.warnings:
@@ -154,8 +161,8 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
               + ", ".join(f"{j.joint} = ID {j.servo_id} {j.model}" for j in hardware.joints),
               file=out, flush=True)
         meta = _metadata(arm, env, motion, hardware, report, request, baud)
-        if truth is not None:
-            meta["emulator_truth"] = truth.name  # in the log's folder
+        if truth is not None:  # in the log's folder
+            meta = dataclasses.replace(meta, emulator_truth=truth.name)
         log = LogWriter(request.log, meta)
         result = run_live(servos, motion, log, LiveOptions(rate_hz=request.rate_hz,
                                                             watchdog_ms=hardware.watchdog_ms),

@@ -8,6 +8,8 @@ largest admissible a followed by bisection to 1e-9.
 
 from __future__ import annotations
 
+from numba import njit
+
 from myoarm.host.muscles.curves import (
     FV_THESIS_EQ8,
     active_fiber_force,
@@ -15,7 +17,6 @@ from myoarm.host.muscles.curves import (
     force_velocity_hill,
     passive_fiber_force,
 )
-from numba import njit
 
 _SCAN_STEP = 0.01
 _BISECT_TOL = 1e-9

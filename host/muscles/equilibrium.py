@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from numba import njit
+
 from myoarm.host.muscles.curves import (
     RUPTURE_STRAIN,
     TOE_STRAIN,
@@ -19,7 +21,6 @@ from myoarm.host.muscles.curves import (
     tendon_length,
     tendon_strain,
 )
-from numba import njit
 
 # Outcome codes of the kernels below (the estimator maps them to MuscleFlag bits).
 OK = 0

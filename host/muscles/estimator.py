@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
+
 from myoarm.host.dynamics.rnea import RneaParams, rnea_params
 from myoarm.host.errors import InputError
 from myoarm.host.model.arm import Arm, Environment

@@ -20,12 +20,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit, prange
+
 from myoarm.host.dynamics.rnea import rnea_sample
 from myoarm.host.muscles.activation import solve_activation
 from myoarm.host.muscles.curves import fiber_velocity, tendon_length
 from myoarm.host.muscles.equilibrium import RUPTURE, SLACK, loaded_geometry, passive_equilibrium
 from myoarm.host.muscles.paths import path_length_and_moment_arm
-from numba import njit, prange
 
 # columns of the muscle parameter matrix
 SIDE, R_ORIGIN, D_ORIGIN, R_INSERTION, H_INSERTION, F0, L0M, L0T, W, V0 = range(10)

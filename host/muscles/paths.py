@@ -18,8 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from myoarm.host.model.arm import Arm, Muscle
 from numba import njit
+
+from myoarm.host.model.arm import Arm, Muscle
 
 
 @njit(cache=True)

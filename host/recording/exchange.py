@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from myoarm.host.errors import InputError
 from myoarm.host.io.atomic import atomic_write
 from myoarm.host.model.arm import Arm

@@ -23,6 +23,7 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
+
 from myoarm.host.io.atomic import atomic_write
 from myoarm.host.recording.log import Log
 
@@ -63,7 +64,7 @@ def log_stats(log: Log) -> dict[str, Any]:
     return {
         "cycles": n,
         "duration_s": span,
-        "rate_hz": log.metadata.get("rate_hz"),
+        "rate_hz": log.metadata.rate_hz,
         "achieved_hz": (n - 1) / span if span > 0 else None,
         "overruns": int(c.overrun.sum()),
         "phases": dict(Counter(c.phase.tolist())),
@@ -100,15 +101,14 @@ def _brief(value: Any) -> str:
 def describe(log: Log) -> str:
     """The text `myoarm log LOG` prints."""
     s = log_stats(log)
-    meta = log.metadata
+    meta = log.metadata.to_json()
     rows: list[tuple[str, str]] = [("log", f"{log.path} ({log.format})")]
     rows.append(("complete", "no — truncated: " + log.truncation if log.truncated else "yes"))
-    sw = meta.get("software")
-    if isinstance(sw, dict):
-        rows.append(("software", f"myoarm {sw.get('myoarm')}"
-                     + (f" (git {sw['git']})" if sw.get("git") else "")))
-    if "start_utc" in meta:
-        rows.append(("started", f"{meta['start_utc']} (UTC)"))
+    sw = log.metadata.software
+    if sw is not None:
+        rows.append(("software", f"myoarm {sw.myoarm}" + (f" (git {sw.git})" if sw.git else "")))
+    if log.metadata.start_utc is not None:
+        rows.append(("started", f"{log.metadata.start_utc} (UTC)"))
     shown = {"software", "start_utc", "start_monotonic", "rate_hz", "joints"}
     for key in ("arm", "environment", "motion", "hardware", "servos", "backend", "baud"):
         if key in meta:

@@ -17,8 +17,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from myoarm.host.errors import InputError
 from scipy.signal import savgol_filter
+
+from myoarm.host.errors import InputError
 
 QUANTUM_RAD = math.radians(0.088)  # one position count of the XM430/XL430
 MAX_GAP_S = 0.050  # gaps (between finite samples) up to this long are bridged linearly

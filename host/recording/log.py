@@ -1,46 +1,24 @@
 """The live log: one self-describing, crash-safe JSON Lines file per run ("myoarm-log/1").
 
-Format — UTF-8 text, one JSON object per line, each line ended by "\\n":
-
-1. The header, written when the file is created::
-
-       {"format":"myoarm-log/1","columns":{…},"metadata":{…}}
-
-   ``format`` is always the first key (a reader can tell a myoarm log from its first bytes).
-   ``columns`` describes every field of a cycle record with its unit (COLUMNS in schema.py), so the
-   file explains itself. ``metadata`` is what the live loop knows before the first cycle:
-   ``joints`` (moving joint names, chain order; required), ``arm``, ``hardware``, ``motion``
-   (each with the config's ``path`` and its full TOML text ``toml``), ``environment``,
-   ``servos`` (IDs, models, firmware), ``baud``, ``rate_hz``, ``start_utc`` (ISO 8601) and
-   ``start_monotonic`` (the host monotonic clock at t = 0, s; the writer's creation time when
-   absent), ``emulator_truth`` (sim runs: the file name, in the log's folder, of the
-   emulator's true state — sim/truth.py — that the torque cross-check compares with),
-   ``software`` (filled in from
-   `software_version` when absent), optionally ``cur_units`` (per joint "A" or "fraction of
-   stall").
-2. One cycle record per line, e.g.::
-
-       {"t":0.005,"cycle":1,"phase":"motion","cmd_q":[-1.22,2.44],"q":[-1.22,null],
-        "qd":[0.0,null],"cur":[0.12,null],"missing":[false,true],"retries":1,
-        "bus_errors":{"timeout":1,"corrupt":0,"status":0},"overrun":false}
-
-   (on one line). Per-joint lists follow ``metadata.joints``; a value that did not arrive is
-   ``null`` — never a made-up number. ``bus_errors`` are cumulative since the start.
-3. Optionally a last line ``{"summary":{…}}``: the run's statistics, written at a normal end.
+Format (docs/formats.md, "Live log"): a header line {"format", "columns", "metadata"} —
+`columns` describes every cycle field with its unit (schema.py), `metadata` is the run's
+RunMetadata (metadata.py) —, then one cycle record per line (per-joint lists in
+metadata.joints order; a value that did not arrive is null, never a made-up number), and at a
+normal end a {"summary": …} line.
 
 Crash safety: every line is handed to the kernel by one os.write on an unbuffered file
-descriptor (no Python buffer), so a killed process loses at most the line it was writing —
-what the kernel has survives the process. fsync (durability against a power cut or a kernel
-crash) runs after the header, every FSYNC_LINES lines or FSYNC_S seconds, whichever comes
-first, in a background thread (an fsync can take milliseconds: not on the loop's deadline),
-and at the summary and close. `read_log` loads a file cut at any byte: everything up to the
-last complete line, with ``truncated`` set when the last line is incomplete or the summary is
-missing. Floats are written with the shortest text that reads back to the same double.
+descriptor (no Python buffer), so a killed process loses at most the line it was writing.
+fsync (durability against a power cut or a kernel crash) runs after the header, every
+FSYNC_LINES lines or FSYNC_S seconds, whichever comes first, in a background thread (an fsync
+can take milliseconds: not on the loop's deadline), and at the summary and close. `read_log`
+loads a file cut at any byte. Floats are written with the shortest text that reads back to the
+same double.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import json
 import math
@@ -54,7 +32,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from myoarm.host.io.atomic import fsync_dir
+from myoarm.host.recording.metadata import RunMetadata, SoftwareRecord
 from myoarm.host.recording.reader import Cycles, Log, read_log
 from myoarm.host.recording.schema import (
     BUS_ERROR_KINDS,
@@ -161,23 +141,24 @@ class LogWriter:
     parent folders, and writes the header before returning.
     """
 
-    def __init__(self, path: str | os.PathLike[str], metadata: Mapping[str, Any], *,
-                 overwrite: bool = False, fsync_lines: int = FSYNC_LINES,
+    def __init__(self, path: str | os.PathLike[str], metadata: RunMetadata | Mapping[str, Any],
+                 *, overwrite: bool = False, fsync_lines: int = FSYNC_LINES,
                  fsync_s: float = FSYNC_S) -> None:
-        joints = metadata.get("joints")
-        if (not isinstance(joints, list | tuple) or not joints
-                or not all(isinstance(j, str) and j for j in joints)):
-            raise ValueError(f"log metadata needs 'joints': a list of joint names, got {joints!r}")
+        if not isinstance(metadata, RunMetadata):
+            metadata = RunMetadata.from_json(metadata)  # MetadataError (a ValueError) if bad
+        if not metadata.joints or not all(metadata.joints):
+            raise ValueError(f"log metadata needs 'joints': a list of joint names, got "
+                             f"{list(metadata.joints)!r}")
         self.path = Path(path)
-        self.joints = tuple(joints)
-        meta = dict(metadata)
-        meta["joints"] = list(joints)
-        meta.setdefault("software", software_version())
+        self.joints = metadata.joints
         # t = 0 of the cycle records: the live loop stamps its readings relative to this
-        meta.setdefault("start_monotonic", time.monotonic())
+        self.metadata = dataclasses.replace(
+            metadata, software=metadata.software or SoftwareRecord(**software_version()),
+            start_monotonic=(time.monotonic() if metadata.start_monotonic is None
+                             else metadata.start_monotonic))
         # serialise before creating the file: bad metadata leaves nothing behind
-        self.metadata = _json_safe(meta)
-        header = _dumps({"format": FORMAT, "columns": COLUMNS, "metadata": self.metadata})
+        meta_json = _json_safe(self.metadata.to_json())
+        header = _dumps({"format": FORMAT, "columns": COLUMNS, "metadata": meta_json})
         self.path.parent.mkdir(parents=True, exist_ok=True)
         flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
         flags |= os.O_TRUNC if overwrite else os.O_EXCL

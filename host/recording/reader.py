@@ -1,4 +1,4 @@
-"""Reading a myoarm-log/1 file, also one cut at any byte (format: host/recording/log.py)."""
+"""Reading a myoarm-log/1 file, also one cut at any byte (format: docs/formats.md, "Live log")."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from myoarm.host.recording.metadata import MetadataError, RunMetadata
 from myoarm.host.recording.schema import (
     BUS_ERROR_KINDS,
     FORMAT,
@@ -43,7 +45,7 @@ class Log:
     path: Path
     format: str
     columns: dict[str, Any]  # the file's own description of the cycle fields
-    metadata: dict[str, Any]
+    metadata: RunMetadata
     joints: tuple[str, ...]
     cycles: Cycles
     summary: dict[str, Any] | None  # None when the run wrote none
@@ -51,11 +53,17 @@ class Log:
     truncation: str  # why it is truncated ("" when not)
 
 
-def recorded_arm(metadata: dict[str, Any]):
-    """The arm a live log was recorded with (metadata.arm.path; the thesis arm without one)."""
+def recorded_arm(metadata: RunMetadata):
+    """The arm a live log was recorded with: its file when it is still there, else the copy of
+    its text the log carries (a log from another machine); the thesis arm without either."""
     from myoarm.host.config import DEFAULT_ARM, load_arm
 
-    return load_arm((metadata.get("arm") or {}).get("path") or DEFAULT_ARM)
+    rec = metadata.arm
+    if rec is None or rec.path is None and rec.toml is None:
+        return load_arm(DEFAULT_ARM)
+    if rec.toml is not None and (rec.path is None or not Path(rec.path).is_file()):
+        return load_arm(rec.path or f"<arm recorded in the log: {rec.name}>", text=rec.toml)
+    return load_arm(rec.path)
 
 
 def _header(path: Path, raw: bytes) -> dict[str, Any]:
@@ -72,6 +80,10 @@ def _header(path: Path, raw: bytes) -> dict[str, Any]:
     joints = meta.get("joints") if isinstance(meta, dict) else None
     if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
         raise LogFormatError(path, 1, "the header's metadata has no 'joints' list of names")
+    try:
+        obj["metadata"] = RunMetadata.from_json(meta)
+    except MetadataError as err:
+        raise LogFormatError(path, 1, str(err)) from None
     if not isinstance(obj.get("columns", {}), dict):
         raise LogFormatError(path, 1, "the header's 'columns' is not an object")
     return obj
@@ -111,13 +123,13 @@ def read_log(path: str | os.PathLike[str]) -> Log:
             header = _header(path, tail)
             lines, tail = [tail], b""
         except LogFormatError:
-            return Log(path, FORMAT, {}, {}, (), _arrays([], 0), None, True,
+            return Log(path, FORMAT, {}, RunMetadata(joints=()), (), _arrays([], 0), None, True,
                        f"cut inside the header ({len(tail)} bytes)")
         why = "the header line is not ended"
     else:
         header = _header(path, lines[0])
     meta = header["metadata"]
-    joints = tuple(meta["joints"])
+    joints = meta.joints
     dof = len(joints)
     rows: list[tuple] = []
     summary = None

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from myoarm.host.dynamics.kinematics import joint_positions, link_angles
 from myoarm.host.model.arm import Arm
 from myoarm.host.muscles.shape import activation_colour, belly_radii

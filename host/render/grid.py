@@ -9,6 +9,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
+
 from myoarm.host.render.frames import Frames, frame_instances
 
 GRID_TIMES = tuple(round(0.1 * k, 1) for k in range(10))  # s: 0 … 0.9
@@ -92,8 +93,9 @@ def render_grid(arm, frames: Mapping[str, Frames], col_labels: Mapping[str, str]
 
 def write_grid(path: Path, image: np.ndarray) -> Path:
     """Save the grid PNG atomically."""
-    from myoarm.host.io.atomic import atomic_path
     from PIL import Image
+
+    from myoarm.host.io.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         Image.fromarray(image, mode="RGB").save(tmp, format="PNG")

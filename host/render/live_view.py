@@ -1,9 +1,9 @@
-"""The live overlay (issue 6 §2): the newest estimated muscles on the measured pose, every frame.
+"""The live overlay: the newest estimated muscles on the measured pose, every frame.
 
 `LiveView` is target-agnostic: each `step` takes the cycles that reached the run's log since
-the last frame (host.live.overlay.LogFollower), feeds them one by one to the live estimator,
-draws the newest state with the same Scene as every other output, and presents the frame (a
-window's swap, or an offscreen context's finish). It records, for every sample it consumed,
+the last frame (a log follower), feeds them one by one to the live estimator, draws the
+newest state with the same Scene as every other output, and presents the frame (a window's
+swap, or an offscreen context's finish). It records, for every sample it consumed,
 the latency from the sample's bus timestamp to the end of the frame that first showed it, and
 paces itself to at most `max_fps` so a window under Xvfb (no vsync) does not take the CPU the
 bus loop needs.
@@ -19,6 +19,7 @@ import dataclasses
 import time
 
 import numpy as np
+
 from myoarm.host.render.frames import Frames, frame_instances
 from myoarm.host.render.hud import HudState
 from myoarm.host.render.scene import Camera
@@ -28,8 +29,9 @@ MAX_FPS = 60.0
 
 
 class LiveView:
-    """Draws `estimate` (a host.live.overlay.LiveEstimate) fed from `feed` (a LogFollower) into
-    `screen`; `origin` is the host monotonic clock at the log's t = 0."""
+    """Draws `estimate` (a live estimate: feed, latest, hud_notes, switch) fed from `feed`
+    (a log follower: poll, ended) into `screen`; `origin` is the host monotonic clock at the
+    log's t = 0."""
 
     def __init__(self, scene, screen, present, arm, estimate, feed, origin: float, env: str,
                  hud: bool = True, max_fps: float = MAX_FPS, read=None) -> None:

@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from myoarm.host.render.geometry import FrameInstances
 from myoarm.host.render.scene import Camera, Scene
 

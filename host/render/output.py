@@ -13,12 +13,13 @@ def render_frames(arm, frames, names: list[str], out: Path, size: tuple[int, int
 
     What `myoarm render`, `myoarm replay --out` and `myoarm demo` write.
     """
-    from myoarm.host.cli.common import stderr_console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
     from myoarm.host.errors import InputError
     from myoarm.host.io.atomic import atomic_path
+    from myoarm.host.io.console import stderr_console
     from myoarm.host.render.frames import frame_instances
     from myoarm.host.render.offscreen import OffscreenRenderer, RenderError
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     width, height = size
     inst = frame_instances(arm, frames)
@@ -58,6 +59,7 @@ class VideoSink:
 
     def __init__(self, path: Path, size: tuple[int, int], fps: float):
         import imageio_ffmpeg
+
         from myoarm.host.io.atomic import atomic_path
 
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -92,10 +94,11 @@ def render_video(arm, frames, path: Path, size: tuple[int, int], fps: float, env
     `progress`: a rich Progress to add a task to (None: a bar of its own on stderr)."""
     import contextlib
 
-    from myoarm.host.cli.common import stderr_console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from myoarm.host.io.console import stderr_console
     from myoarm.host.render.frames import frame_instances
     from myoarm.host.render.offscreen import OffscreenRenderer
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     inst = frame_instances(arm, frames)
     own = progress is None

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from myoarm.host.render.geometry import FrameInstances
 
 BACKGROUND = (0.13, 0.14, 0.17)

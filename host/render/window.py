@@ -22,7 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from myoarm.host.render.geometry import FrameInstances, build_instances
+
+from myoarm.host.render.display import has_display, no_display_message
+from myoarm.host.render.geometry import FrameInstances
 from myoarm.host.render.scene import Camera, Scene
 
 STEP_S = 0.01  # s: one step of the right/left keys
@@ -30,8 +32,7 @@ ORBIT_RAD_PER_PX = 0.01
 PAN_PER_PX = 0.0015  # × camera distance
 ZOOM_PER_NOTCH = 0.9
 MAX_ELEVATION = np.radians(89.0)
-NO_DISPLAY = ("no display: DISPLAY is unset; run under a virtual X server "
-              "(e.g. 'xvfb-run -a myoarm view …') or write frames offscreen with 'myoarm render'")
+NO_DISPLAY = no_display_message("the window", "write frames offscreen with 'myoarm render'")
 
 
 def environment_keys(keys) -> dict:
@@ -79,49 +80,9 @@ class Animation:
         return self.states[name].hud(self.arm, self.index(t), name)
 
 
-def build_animation(arm, motion, environments: dict, rate: float = 1000.0,
-                    force_velocity: str = "hill") -> Animation:
-    """Estimate the motion in each environment (name → Environment) and build its instances."""
-    from myoarm.host.dynamics.motion import cosine_motion, sample_times
-    from myoarm.host.muscles.estimator import EstimatorOptions, estimate
-    from myoarm.host.render.frames import frames_from_states
-
-    t = sample_times(motion.duration, rate)
-    q, qd, qdd = cosine_motion(motion, t)
-    options = EstimatorOptions(force_velocity=force_velocity)
-    frames, states = {}, {}
-    for name, env in environments.items():
-        est = estimate(arm, env, t, q, qd, qdd, options=options)
-        frames[name] = build_instances(arm, est.q, est.fiber_length, est.activation)
-        states[name] = frames_from_states(est, t)
-    return Animation(times=t, names=tuple(environments), frames=frames, states=states, arm=arm)
-
-
-def build_log_animation(arm, log, environments: dict, rate: float = 200.0,
-                        force_velocity: str = "hill") -> Animation:
-    """A recorded log replayed in each environment at `rate` frames/s from 0 to its end, with
-    the commanded-pose ghost (host.render.frames.frames_from_log; before the log starts and
-    in its gaps the last measured pose, greyed)."""
-    from myoarm.host.muscles.estimator import EstimatorOptions
-    from myoarm.host.render.frames import frame_instances, frames_from_log, log_span
-
-    _, last = log_span(log)
-    n = int(np.floor(last * rate + 1e-9)) + 1
-    t = np.arange(n) / rate
-    options = EstimatorOptions(force_velocity=force_velocity)
-    frames, ghosted, states = {}, {}, {}
-    for name, env in environments.items():
-        fr = frames_from_log(arm, env, log, t, options=options)
-        states[name] = fr
-        ghosted[name] = frame_instances(arm, fr)
-        frames[name] = frame_instances(arm, dataclasses.replace(fr, ghost_q=None))
-    return Animation(times=t, names=tuple(environments), frames=frames, states=states,
-                     ghosted=ghosted, arm=arm)
-
-
 def open_window(size: tuple[int, int], title: str = "myoarm", vsync: bool = True):
     """A visible glfw window with an OpenGL 3.3 core context (WindowError when impossible)."""
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not has_display():
         raise WindowError(NO_DISPLAY)
     try:
         with warnings.catch_warnings():  # moderngl-window 3.1 imports PyGLM as "glm"

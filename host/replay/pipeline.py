@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from myoarm.host.errors import InputError
 from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
 from myoarm.host.muscles.flags import MuscleFlag
@@ -73,7 +74,7 @@ _MIN_SAMPLES = POLYORDER + 2  # a finite run needs this many grid samples to be 
 class Source:
     """Measured angles from a file: t (N,) s strictly increasing, q (N, dof) rad (NaN where
     missing), cmd_q (N, dof) rad the commanded angles of a log (None otherwise), kind one of
-    SOURCE_KINDS, environment the log's metadata["environment"]["name"] (None when absent),
+    SOURCE_KINDS, environment the log's metadata.environment.name (None when absent),
     log the host.recording.reader.Log for a log source."""
 
     path: Path
@@ -198,8 +199,8 @@ def as_source(obj, arm=None) -> Source:
     else:
         log = obj
         c = log.cycles
-        env = log.metadata.get("environment") if isinstance(log.metadata, dict) else None
-        name = env.get("name") if isinstance(env, dict) else None
+        env = log.metadata.environment
+        name = env.name if env is not None else None
         src = Source(path=Path(log.path), kind="log", joints=tuple(log.joints), t=c.t, q=c.q,
                      cmd_q=c.cmd_q, environment=name if isinstance(name, str) else None,
                      log=log)

@@ -1,6 +1,6 @@
 """`myoarm live` with its window (issue 6 §2): the bus loop here, the view in a child process.
 
-The view (host.live.follow) starts first and reports "ready" once its window exists — a
+The view (myoarm.host.live.view_process) starts first and reports "ready" once its window exists — a
 window that cannot open fails the run before anything moves. Then the run goes exactly as with
 --no-view (main thread, signals, torque off on every exit); the view follows the log the loop
 writes, so frames may drop but bus cycles never wait for them. Every CHILD_CHECK_CYCLES cycles
@@ -23,6 +23,7 @@ from typing import TextIO
 from myoarm.host.errors import InputError
 from myoarm.host.live.loop import StopRequest
 from myoarm.host.live.session import LiveOutcome, LiveRequest, run_session
+from myoarm.host.render.display import has_display, no_display_message
 
 READY_TIMEOUT_S = 60.0  # the view's interpreter start + imports + window (a slow VM)
 CHILD_CHECK_CYCLES = 20
@@ -30,8 +31,7 @@ LP_THREADS = 1
 END_TIMEOUT_S = 30.0  # after the run: the view shows the last cycles, then exits
 
 
-NO_DISPLAY = ("no display for the live window (DISPLAY is unset): run without one, "
-              "'myoarm live --no-view', or under a virtual X server, 'xvfb-run -a myoarm live'")
+NO_DISPLAY = no_display_message("the live window", "run without one, 'myoarm live --no-view'")
 
 
 class ViewError(RuntimeError):
@@ -53,7 +53,7 @@ def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (12
                max_fps: float = 60.0, screenshot: Path | None = None,
                linger_s: float = 0.0) -> subprocess.Popen:
     """Start the view process on `log` (which must not exist yet) and wait for "ready"."""
-    cmd = [sys.executable, "-m", "myoarm.host.live.follow", str(log), "--target", target,
+    cmd = [sys.executable, "-m", "myoarm.host.live.view_process", str(log), "--target", target,
            "--size", f"{size[0]}x{size[1]}", "--max-fps", f"{max_fps:g}"]
     cmd += [] if hud else ["--no-hud"]
     cmd += ["--exit-at-end", "--linger", f"{linger_s:g}"] if exit_at_end else []
@@ -101,7 +101,7 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
     `screenshot`: the view's last frame as PNG."""
     if request.log.exists():
         raise InputError(f"{request.log}: a log is already there (not overwriting it)")
-    if target == "window" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if target == "window" and not has_display():
         raise ViewError(NO_DISPLAY)
     with tempfile.TemporaryDirectory(prefix="myoarm-view-") as tmp:
         stats_path = Path(tmp) / "view.json"

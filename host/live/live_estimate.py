@@ -1,8 +1,8 @@
 """The live estimate (issue 6 §2): measured cycles → θ, θ̇, θ̈ → muscle states, sample by sample.
 
-The view follows the run's log as it is written (`LogFollower`: the live loop's own log line is
-the hand-over, so the bus loop does no extra work and never waits for the view) and feeds every
-new cycle to `LiveEstimate.feed`, once per frame. Per sample:
+The view follows the run's log as it is written (myoarm.host.recording.follower: the live
+loop's own log line is the hand-over, so the bus loop does no extra work and never waits for
+the view) and feeds every new cycle to `LiveEstimate.feed`, once per frame. Per sample:
 
 - the causal Kalman estimator (host.recording.filters.CausalEstimator) turns the measured angle
   and the servos' Present Velocity into θ, θ̇, θ̈ (a missing angle only predicts);
@@ -21,81 +21,20 @@ range) leaves the previous state in place and is counted; nothing is invented.
 from __future__ import annotations
 
 import collections
-import json
 import math
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
+
 from myoarm.host.errors import InputError
 from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, StreamingEstimator
 from myoarm.host.recording.filters import CausalEstimator
-from myoarm.host.recording.schema import FORMAT, LogFormatError
 
 CHECK_WINDOW_S = 2.0  # running RMS of the torque cross-check over this much of the past
 CLIP_RAD = math.radians(0.5)  # filtered angles this far past a joint's stop are put back on it
 
 
-class LogFollower:
-    """Reads a live log while it is being written: the header, then every complete cycle line
-    as it lands (the writer hands each line to the kernel in one write, so a reader sees whole
-    lines or a partial last one, which it keeps for the next poll). The summary line marks the
-    end of the run."""
-
-    def __init__(self, path) -> None:
-        self.path = Path(path)
-        self._fd: int | None = None
-        self._buf = b""
-        self.header: dict | None = None
-        self.summary: dict | None = None
-        self.lines = 0
-
-    def poll(self) -> list[dict]:
-        """The cycle records completed since the last poll ([] while the file does not exist)."""
-        if self._fd is None:
-            try:
-                self._fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
-            except FileNotFoundError:
-                return []
-        chunks = [self._buf]
-        while True:
-            data = os.read(self._fd, 1 << 16)
-            if not data:
-                break
-            chunks.append(data)
-        raw = b"".join(chunks)
-        cut = raw.rfind(b"\n") + 1
-        self._buf = raw[cut:]
-        records = []
-        for line in raw[:cut].splitlines():
-            obj = json.loads(line)
-            self.lines += 1
-            if self.header is None:
-                if obj.get("format") != FORMAT:
-                    raise LogFormatError(self.path, 1, f"not a {FORMAT} log")
-                self.header = obj
-            elif "summary" in obj:
-                self.summary = obj["summary"]
-            else:
-                records.append(obj)
-        return records
-
-    @property
-    def metadata(self) -> dict:
-        return {} if self.header is None else self.header["metadata"]
-
-    @property
-    def ended(self) -> bool:
-        return self.summary is not None
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-
-
-def torque_per_unit(metadata: dict) -> np.ndarray:
+def torque_per_unit(metadata) -> np.ndarray:
     """N·m per logged `cur` unit per joint from the log's servo models (host.crosscheck:
     torque per amp, or stall torque for servos logging load); NaN without servo models."""
     from myoarm.firmware_profiles import torque_factors
@@ -104,7 +43,7 @@ def torque_per_unit(metadata: dict) -> np.ndarray:
     try:
         return torque_factors(profiles_of_metadata(metadata, "the live log"))
     except InputError:  # no servo info: no cross-check
-        return np.full(len(metadata.get("joints", [])), np.nan)
+        return np.full(len(metadata.joints), np.nan)
 
 
 @dataclass(frozen=True)

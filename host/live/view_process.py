@@ -1,13 +1,13 @@
 """The live view's own process: follow a live log as it is written and show the estimate.
 
-    python -m host.live.follow LOG [--target window|offscreen] [--size WxH] [--no-hud]
+    python -m myoarm.host.live.view_process LOG [--target window|offscreen] [--size WxH] [--no-hud]
                                    [--exit-at-end [--linger S]] [--stats FILE]
                                    [--screenshot FILE]
 
 Why a process of its own: the renderer (llvmpipe here) holds the interpreter for milliseconds
 at a time, and a bus loop sharing its GIL would miss deadlines. As a separate process it only
 competes for a CPU, and the log the loop writes anyway is the hand-over — the loop does no
-extra work for it. `myoarm live` starts it (host.live.viewed) before anything moves.
+extra work for it. `myoarm live` starts it (myoarm.host.live.with_view) before anything moves.
 
 Protocol with the parent: one line on stdout — "ready" once the window (or the offscreen
 context) exists, or "error: …" and exit status 2. Then it waits for the log to appear, follows
@@ -37,9 +37,9 @@ WAIT_FOR_LOG_S = 120.0  # the parent connects and checks the motion before the l
 
 
 def _parse(argv):
-    from myoarm.host.cli.common import parse_size
+    from myoarm.host.io.argtypes import parse_size
 
-    p = argparse.ArgumentParser(prog="python -m host.live.follow")
+    p = argparse.ArgumentParser(prog="python -m myoarm.host.live.view_process")
     p.add_argument("log", type=Path)
     p.add_argument("--target", choices=("window", "offscreen"), default="window")
     p.add_argument("--size", type=parse_size, default=(1280, 720))
@@ -78,15 +78,15 @@ def stats_of(view) -> dict:
     }
 
 
-def _view_inputs(metadata: dict):
-    """(arm, environments, the run's environment name) from a live log's metadata."""
+def _view_inputs(metadata):
+    """(arm, environments, the run's environment name) from a live log's RunMetadata."""
     from myoarm.host.config import BUILTIN_ENVIRONMENTS, load_environments
     from myoarm.host.recording.reader import recorded_arm
 
-    env = metadata.get("environment") or {}
-    name = env.get("name") or "B"
+    env = metadata.environment
+    name = env.name if env is not None and env.name else "B"
     envs, own = load_environments(name if name in BUILTIN_ENVIRONMENTS
-                                  else env.get("path") or "B")
+                                  else env.path or "B")
     return recorded_arm(metadata), envs, own
 
 
@@ -100,7 +100,7 @@ def _warm_up(surface, scene, args) -> None:
     llvmpipe compiles its shaders at the first draw (≈ 0.1–0.5 s) — not on the run's first
     samples."""
     from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
-    from myoarm.host.live.overlay import LiveEstimate
+    from myoarm.host.live.live_estimate import LiveEstimate
     from myoarm.host.render.live_view import LiveView
 
     arm = load_arm(DEFAULT_ARM)
@@ -121,7 +121,8 @@ def _warm_up(surface, scene, args) -> None:
 
 
 def main(argv=None) -> int:
-    from myoarm.host.live.overlay import LiveEstimate, LogFollower, torque_per_unit
+    from myoarm.host.live.live_estimate import LiveEstimate, torque_per_unit
+    from myoarm.host.recording.follower import LogFollower
 
     args = _parse(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -172,11 +173,11 @@ def main(argv=None) -> int:
             time.sleep(0.01)
         meta = follower.metadata
         arm, envs, own = _view_inputs(meta)
-        estimate = LiveEstimate(arm, envs, float(meta.get("rate_hz") or 200.0),
+        estimate = LiveEstimate(arm, envs, float(meta.rate_hz or 200.0),
                                 torque_per_unit(meta))
         for record in pending:  # lines that came with the header
             estimate.feed(record)
-        origin = float(meta["start_monotonic"])
+        origin = float(meta.start_monotonic)
         if offscreen:
             from myoarm.host.render.live_view import LiveView
 
