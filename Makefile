@@ -19,7 +19,7 @@ paper: $(STAMP)
 	$(BIN)/myoarm paper --out out/paper
 
 test: $(STAMP)
-	$(BIN)/ruff check host sim bench tests
+	$(BIN)/ruff check host sim bench firmware_profiles configs tests
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

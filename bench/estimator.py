@@ -1,4 +1,4 @@
-"""`myoarm bench estimator`: the performance targets of issue 2 §6, measured in one run.
+"""`myoarm bench estimator`: the estimator's performance targets (docs/performance.md), in one run.
 
 - batch:      estimate() (inverse dynamics + every muscle) over N samples of the thesis motion
               in environment C (the motion resampled to N samples over its duration);
@@ -248,7 +248,7 @@ def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
     else:
         ok = "agrees" if r["pinocchio_agrees"] else "DISAGREES"
         console.print(
-            f"Pinocchio {r['pinocchio_version']} {ok} with host.dynamics.rnea: max |Δτ| = "
+            f"Pinocchio {r['pinocchio_version']} {ok} with myoarm.host.dynamics.rnea: max |Δτ| = "
             f"{r['pinocchio_max_abs_diff_nm']:.2e} N·m (tolerance {PINOCCHIO_TOLERANCE:g} "
             "relative)",
             markup=False,

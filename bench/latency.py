@@ -1,4 +1,4 @@
-"""`myoarm bench latency`: sample-to-frame latency of the live view in a live sim run (issue 6 §7).
+"""`myoarm bench latency`: sample-to-frame latency of the live view in a live sim run.
 
 One `myoarm live` run of the servo-demo motion against the emulator at 200 Hz, env B, with its
 view: a real window when DISPLAY is set (under Xvfb, or a desktop), else the same view drawing

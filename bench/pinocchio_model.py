@@ -1,7 +1,7 @@
 """The Pinocchio model equivalent to an Arm in an Environment (an independent reference for
-host.dynamics.rnea; used by `myoarm bench estimator` and the tests).
+myoarm.host.dynamics.rnea; used by `myoarm bench estimator` and the tests).
 
-Mapping (SPEC §2, §4): joint J_i sits on the z axis of the previous joint's frame at the
+Mapping (docs/method.md §2, §4): joint J_i sits on the z axis of the previous joint's frame at the
 previous link's length; a moving joint is a revolute joint about its own x axis (JointModelRX);
 a fixed joint is folded into the placement of what follows it (a constant rotation about x).
 Link L_i is a solid cylinder along its frame's z axis, COM at l_i/2, inertia
@@ -39,7 +39,7 @@ def build_pinocchio_model(arm: Arm, env: Environment) -> Any:
             parent = model.addJoint(parent, pin.JointModelRX(), placement, joint.name)
             frame = pin.SE3.Identity()
         # solid cylinder, written out here rather than taken from Link so the reference stays
-        # independent of the code it checks (SPEC §4)
+        # independent of the code it checks (docs/method.md §4)
         m, r, ln = link.mass, link.radius, link.length
         i_t = m * (3.0 * r**2 + ln**2) / 12.0
         inertia = pin.Inertia(m, np.array([0.0, 0.0, ln / 2]), np.diag([i_t, i_t, m * r**2 / 2]))

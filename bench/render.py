@@ -1,4 +1,4 @@
-"""`myoarm bench render`: offscreen frame time of the thesis scene (issue 5 §5).
+"""`myoarm bench render`: offscreen frame time of the thesis scene.
 
 The thesis arm and motion in environment C, the estimator run at 1 kHz and FRAMES instances
 prepared beforehand (build_instances over evenly spaced samples of the motion); then each
@@ -18,7 +18,7 @@ EPILOG = """\
 JSON keys (last line of stdout): frame_ms_median, frame_ms_p99, frame_ms_mean, frame_ms_max,
 samples (frames timed), warmup, size ("WxH"), width, height, msaa (0 or 4), backend, renderer
 (the GL_RENDERER string), targets, pass, all_pass (null when nothing was judged).
-Target: frame_ms_median ≤ 8 ms (judged only without MSAA; null in pass with --msaa 4)."""
+Target: frame_ms_median ≤ 8 ms (judged only at 1280x720 without MSAA; null in pass otherwise)."""
 
 TARGETS = {"frame_ms_median": 8.0}
 WARMUP = 5

@@ -1,4 +1,4 @@
-"""One simulated servo's motor and firmware controller (issue 3 §2, "Physics").
+"""One simulated servo's motor and firmware controller.
 
 Units: SI inside (rad, rad/s, N·m, A, V, s, K) except where a name says otherwise; the
 controller works, like the firmware, in the servo's own frame and register units: positions in
@@ -28,7 +28,7 @@ Constants (MODEL_CONSTANTS, per model; the figures say nothing about them):
 - Overload (bit 5): the output saturated (|PWM| ≥ 95 % of PWM Limit, or |current| ≥ 95 % of
   Current Limit in current modes) while |velocity| is below the Moving Threshold, for more than
   1 s; raised on every step while that lasts. Overheating (bit 2): every step while T > limit.
-  Injected faults (sim.plant.Plant.inject_fault) are raised once. The device latches them.
+  Injected faults (myoarm.sim.plant.Plant.inject_fault) are raised once. The device latches them.
 - Input voltage: the rated voltage less 0.05 Ω times the bus's total current.
 """
 
@@ -122,7 +122,7 @@ COMMAND_FIELDS = tuple(f.name for f in fields(MotorCommand))
 (C_TORQUE, C_MODE, C_DRIVE, C_GOAL_POS, C_GOAL_VEL, C_GOAL_CUR, C_GOAL_PWM, C_PP, C_PI, C_PD,
  C_VP, C_VI, C_FF1, C_FF2, C_PROF_VEL, C_PROF_ACC, C_PWM_LIMIT, C_CUR_LIMIT, C_VEL_LIMIT,
  C_MIN_POS, C_MAX_POS, C_HOMING, N_COMMAND) = range(23)
-assert len(COMMAND_FIELDS) == N_COMMAND, "sim.interface.MotorCommand changed: update sim.motor"
+assert len(COMMAND_FIELDS) == N_COMMAND, "MotorCommand changed: update myoarm.sim.motor"
 
 # Readings row (int64): MotorReadings' fields in declaration order.
 (R_POSITION, R_VELOCITY, R_CURRENT, R_PWM, R_VOLTAGE, R_TEMPERATURE, R_MOVING, R_VEL_TRAJ,
@@ -160,7 +160,7 @@ def servo_params(profile: Profile, dof: int, zero_ticks: float, direction: int) 
 
 
 # ---------------------------------------------------------------------------------------------
-# Kernels (numba): called once per physics step from sim.plant's step kernel.
+# Kernels (numba): called once per physics step from myoarm.sim.plant's step kernel.
 
 
 @numba.njit(cache=True, inline="always")

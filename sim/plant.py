@@ -1,8 +1,9 @@
 """The arm and its servos as one physical system: what the emulated servos move.
 
-Forward dynamics of the n-dof arm from the Newton–Euler kernel of host.dynamics: M(q) column by
-column (rnea with a unit acceleration, no velocity, no gravity; the payload's inertia counts),
-the bias h(q, q̇) = rnea with zero acceleration, plus each servo's armature on the diagonal:
+Forward dynamics of the n-dof arm from the Newton–Euler kernel of myoarm.host.dynamics: M(q)
+column by column (rnea with a unit acceleration, no velocity, no gravity; the payload's inertia
+counts), the bias h(q, q̇) = rnea with zero acceleration, plus each servo's armature on the
+diagonal:
 
     (M(q) + diag(armature)) q̈ = τ_motor(pwm, q̇) − h(q, q̇) − friction(q̇)
 
@@ -19,8 +20,8 @@ Servo frame: ticks = zero + s·q·4096/2π (+ Homing Offset), s = direction, neg
 Mode bit 0 (reverse mode mirrors about the zero tick). `motor_torque` is reported in the joint's
 sign convention (positive drives q up), comparable with `gravity_torque()`.
 
-One numba kernel does a whole step for all servos: ≈ 5 µs of kernel, plus the Python packing of
-commands and readings.
+One numba kernel does a whole step for all servos, so the Python cost per step is only the
+packing of commands and readings.
 """
 
 from __future__ import annotations
@@ -187,7 +188,7 @@ class Plant:
                  noise: SensorNoise | None = None, seed: int | None = None,
                  q0: Sequence[float] | None = None, friction: bool = True) -> None:
         if not 0.0 < dt <= 1e-3:
-            raise ValueError(f"dt must be in (0, 1 ms] (issue 3: ≥ 1 kHz), got {dt}")
+            raise ValueError(f"dt must be in (0, 1 ms] (physics at ≥ 1 kHz), got {dt}")
         self.arm, self.env, self.dt = arm, env, float(dt)
         self.mounts = [s if isinstance(s, ServoMount) else ServoMount(*s) for s in servos]
         dof = arm.dof
@@ -301,7 +302,7 @@ class Plant:
 
     def truth_into(self, row: np.ndarray) -> None:
         """Copy the true state into `row` (2·dof + servos,): q, q̇, then each servo's motor
-        torque (joint sign). Cheap enough for every step (sim.truth records with it)."""
+        torque (joint sign). Cheap enough for every step (myoarm.sim.truth records with it)."""
         n = self._x.shape[0]
         row[:n] = self._x
         row[n:] = self._ss[:, mo.S_TAU]

@@ -5,7 +5,7 @@ import math
 from myoarm.host.model.arm import Arm, Joint, Link
 from myoarm.sim.interface import MotorCommand
 
-THESIS_LINK = (0.2, 0.03, 0.5)  # length m, radius m, mass kg (SPEC §8)
+THESIS_LINK = (0.2, 0.03, 0.5)  # length m, radius m, mass kg (docs/method.md §2)
 
 
 def thesis_arm() -> Arm:

@@ -9,6 +9,7 @@ import ast
 import re
 import subprocess
 import tomllib
+import unicodedata
 from pathlib import Path
 
 import pytest
@@ -216,3 +217,31 @@ def test_nothing_points_outside_the_repository(suffixes):
             if OUTSIDE.search(line):
                 hits.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()[:90]}")
     assert not hits, f"{len(hits)} lines point outside the repository:\n" + "\n".join(hits)
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces → -."""
+    text = re.sub(r"[`*]", "", heading.strip().lower())
+    kept = (c for c in text if c.isalnum() or c in "-_ " or unicodedata.category(c)[0] == "M")
+    return "".join(kept).replace(" ", "-")
+
+
+def test_documentation_links_resolve():
+    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    link = re.compile(r"\]\(([^)\s]+)\)")
+    broken = []
+    for doc in docs:
+        for n, line in enumerate(doc.read_text(encoding="utf-8").splitlines(), 1):
+            for target in link.findall(line):
+                if re.match(r"[a-z]+:", target):
+                    continue  # a web address: not checked here
+                path, _, anchor = target.partition("#")
+                file = (doc.parent / path).resolve() if path else doc
+                if not file.exists():
+                    broken.append(f"{doc.relative_to(ROOT)}:{n}: {target} (no such file)")
+                elif anchor and file.suffix == ".md":
+                    heads = [_slug(h) for h in re.findall(r"^#+ (.*)$", file.read_text(
+                        encoding="utf-8"), re.M)]
+                    if anchor not in heads:
+                        broken.append(f"{doc.relative_to(ROOT)}:{n}: {target} (no such heading)")
+    assert not broken, "\n".join(broken)

@@ -1,4 +1,4 @@
-"""The command line, run for real in subprocesses (issue 2 §4).
+"""The command line, run for real in subprocesses.
 
 `myoarm paper` is the slow test here (marked `slow`: three estimates, eight figures).
 """
@@ -243,7 +243,7 @@ def test_paper_writes_csvs_figures_and_summary(tmp_path):
     assert proc.returncode == 0, proc.stderr
     csvs = [f"env_{e}.csv" for e in "ABC"]
     pngs = [f"{q}_M{k}.png" for q in ("activation", "fiber_length") for k in range(4)]
-    # the frames grid (issue 5) needs OpenGL: skipped only with a note, never in CI
+    # the frames grid needs OpenGL: skipped only with a note, never in CI
     no_gl = "frames_A_B_C.png skipped" in proc.stderr and not os.environ.get("CI")
     grid = [] if no_gl else ["frames_A_B_C.png"]
     assert sorted(p.name for p in out.iterdir()) == sorted([*csvs, *pngs, "summary.json", *grid])

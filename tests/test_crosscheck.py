@@ -1,4 +1,4 @@
-"""Torque cross-check (issue 6 §4): servo torque, inverse dynamics of the measured motion and the
+"""Torque cross-check: servo torque, inverse dynamics of the measured motion and the
 emulator's true torque (`myoarm sim serve --truth`)."""
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from myoarm.sim.truth import TruthRecorder, truth_columns
 ARM = load_arm(DEFAULT_ARM)
 ENV_B = load_environment("B")
 XM, XL = load_profile("XM430-W350"), load_profile("XL430-W250")
-TARGET_PCT = 5.0  # issue 6 §4: ID torque within 5 % RMS (of peak) of the true torque
+TARGET_PCT = 5.0  # the project's target: ID torque within 5 % RMS (of peak) of the true torque
 
 
 # -- servo torque, RMS ------------------------------------------------------------------------

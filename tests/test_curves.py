@@ -46,7 +46,7 @@ def test_hill_force_velocity_monotone_nonnegative(v1, v2):
 
 
 def test_thesis_eq8_reproduces_the_print():
-    # SPEC §5: as printed it gives 1.378 at a = 1, v = 0, and goes negative for small a
+    # docs/method.md §5: as printed it gives 1.378 at a = 1, v = 0, and goes negative for small a
     assert c.force_velocity_thesis_eq8(1.0, 0.0) == pytest.approx(1.378, abs=5e-4)
     assert c.force_velocity_thesis_eq8(0.2, 0.0) < 0.0
     assert c.force_velocity_thesis_eq8(0.0, 0.0) == 0.0

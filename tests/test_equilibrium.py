@@ -1,4 +1,4 @@
-"""Fiber-tendon equilibrium (SPEC §6 steps 1, 4-6) and the activation solve (step 3)."""
+"""Fiber-tendon equilibrium (docs/method.md §6 steps 1, 4–5) and the activation solve (step 7)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The estimator of SPEC §6: invariants on the thesis motion and on random states."""
+"""The estimator of docs/method.md §6: invariants on the thesis motion and on random states."""
 
 import dataclasses
 

@@ -1,4 +1,4 @@
-"""host.recording.exchange: angle CSV and OpenSim .mot import, .sto export (issue 6 §3)."""
+"""myoarm.host.recording.exchange: angle CSV and OpenSim .mot import, .sto export."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Motion checks against the servos before anything moves (issue 4 §2)."""
+"""Motion checks against the servos before anything moves."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def slowed(motion, duration):
     return dataclasses.replace(motion, duration=duration)
 
 
-def test_payload_hold_is_refused_like_issue_4(arm, thesis):
+def test_payload_hold_is_refused(arm, thesis):
     """Env C: J1 needs ≈ 5.5 N·m to hold the final pose; an XM430-W350 stalls at 4.1 N·m."""
     env = load_environment("C")
     for motion in (thesis, slowed(thesis, 10.0)):

@@ -1,4 +1,4 @@
-"""host.recording.filters: θ, θ̇, θ̈ from quantised, noisy, uneven samples (issue 6 §1)."""
+"""myoarm.host.recording.filters: θ, θ̇, θ̈ from quantised, noisy, uneven samples."""
 
 from __future__ import annotations
 

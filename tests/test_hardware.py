@@ -1,4 +1,4 @@
-"""The hardware file loader (issue 4 §1): the shipped file, the emulator defaults, and one
+"""The hardware file loader: the shipped file, the emulator defaults, and one
 ConfigError per kind of bad input, each naming the file and the key."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The HUD and the replay ghost (issue 5 §1 "Overlays"): activation bars, text, --no-hud, and
-`myoarm view --log` showing (and G hiding) the commanded-pose ghost in a real window (Xvfb).
+"""The HUD and the replay ghost: activation bars, text, --no-hud, and `myoarm view --log`
+showing (and G hiding) the commanded-pose ghost in a real window (Xvfb).
 
 Offscreen tests skip only where no OpenGL context can be created and CI is unset; the window
 tests share test_view's Xvfb rules (skip without Xvfb only when CI is unset).

@@ -1,4 +1,4 @@
-"""The live loop against the emulator, through the same code as real servos (issue 4 §5)."""
+"""The live loop against the emulator, through the same code as real servos."""
 
 from __future__ import annotations
 
@@ -26,8 +26,8 @@ from myoarm.host.live.session import DEFAULT_LIVE_MOTION, LiveRequest, run_sessi
 from myoarm.host.recording.log import LogWriter, read_log
 from myoarm.sim.process import SimProcess
 
-# Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
-# (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
+# Real time against the emulator, on a machine that can freeze a process now and then (see
+# tests/sdk_retry.py): a failure is run again, twice, before it counts.
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 
 ARM = load_arm(DEFAULT_ARM)
@@ -179,7 +179,7 @@ def test_signals_turn_the_torque_off(tmp_path, sig):
 def test_refusals_before_anything_moves(tmp_path):
     # the thesis motion (1 s) in env C is beyond an XM430's torque and speed
     with pytest.raises(MotionInfeasible, match="J1"):
-        run_session(LiveRequest(motion="configs/motion/thesis.toml", env="C",
+        run_session(LiveRequest(motion="thesis", env="C",
                                 log=tmp_path / "a.jsonl"), io.StringIO())
     # a rate the wire cannot carry
     with pytest.raises(InputError, match="--rate"):
@@ -193,6 +193,13 @@ def test_refusals_before_anything_moves(tmp_path):
     with pytest.raises(InputError, match="J1 goes to -70.0°"):
         run_session(LiveRequest(hardware=str(hw), log=tmp_path / "c.jsonl"), io.StringIO())
     assert not any(tmp_path.glob("*.jsonl"))  # nothing logged: nothing ran
+    # an existing log is refused before the emulator writes its truth file beside it
+    (tmp_path / "d.jsonl").write_text("an earlier run\n")
+    (tmp_path / "d.truth.csv").write_text("its truth\n")
+    with pytest.raises(InputError, match="already there"):
+        run_session(LiveRequest(sim=True, log=tmp_path / "d.jsonl"), io.StringIO())
+    assert (tmp_path / "d.truth.csv").read_text() == "its truth\n"
+    assert (tmp_path / "d.jsonl").read_text() == "an earlier run\n"
 
 
 def test_model_mismatch_names_both_models(tmp_path):

@@ -1,13 +1,11 @@
-"""The live overlay end to end (issue 6 §2, §6): a live run against the emulator with its view
-(offscreen EGL, and a real glfw window under Xvfb), the causal live estimate against the
-zero-phase replay of the same log, the view following a log as it is written, and the ways a
-view can end a run.
+"""The live view end to end: a live run against the emulator with its view (offscreen EGL, and
+a real glfw window under Xvfb), the causal live estimate against the zero-phase replay of the
+same log, the view following a log as it is written, and the ways a view can end a run.
 
 Tolerances, live (causal Kalman, ≈ 23 ms lag in θ̈) against replay (zero-phase Savitzky–Golay)
 on the motion phase of the servo-demo run in env B, at least 100 ms after any missing sample
-or stall: joint torque RMS difference ≤ 10 % of the
-replay's peak (measured ≈ 5 %), activation |difference| 95th percentile ≤ 0.05 (≈ 0.01), angle
-RMS difference ≤ 0.2° (≈ 0.04°).
+or stall: joint torque RMS difference ≤ 10 % of the replay's peak, activation |difference|
+95th percentile ≤ 0.05, angle RMS difference ≤ 0.2°.
 """
 
 from __future__ import annotations
@@ -115,7 +113,7 @@ def test_live_estimate_agrees_with_the_replay(tmp_path):
     since = t[:, None] - holes[None, :]
     clean = ~((since >= 0) & (since < RECOVER_S)).any(axis=1)
     t, tau, act, q = t[clean], tau[clean], act[clean], q[clean]
-    assert t.size > 100  # of ≈ 600: this VM stalls processes several times a second
+    assert t.size > 100  # of ≈ 600: machine stalls leave holes, excluded above
     states, _ = replay(arm, envs["B"], load_source(path, arm))
 
     def at(y):
@@ -133,8 +131,9 @@ def test_live_estimate_agrees_with_the_replay(tmp_path):
 
 
 def test_replay_of_the_live_log_writes_the_torque_cross_check(offscreen_run, tmp_path, capsys):
-    """Issue 6 §4 on replay: the sim run recorded the emulator's truth beside its log; the
-    replay compares the ID torque of the measured motion with it and with the servo current."""
+    """The torque cross-check on replay: the sim run recorded the emulator's truth beside its
+    log; the replay compares the ID torque of the measured motion with it and with the servo
+    current."""
     from myoarm.host.cli.main import main
 
     _, _, tmp, _ = offscreen_run

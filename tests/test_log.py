@@ -1,4 +1,5 @@
-"""The live log (issue 4 §3): round trip, crash safety, format errors, CSV export, CLI."""
+"""The live log (docs/formats.md, "The live log"): round trip, crash safety, format errors, CSV
+export, CLI."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The TOML loader: the thesis configuration (SPEC §8) and one error per kind of bad input."""
+"""The TOML loader: the thesis configuration (docs/method.md §2, §3) and one error per kind
+of bad input."""
 
 from __future__ import annotations
 
@@ -59,7 +60,7 @@ def test_thesis_muscles(arm):
         assert m.rest_length == 0.2
         assert m.tendon_slack_length == pytest.approx(0.2 - 0.07 * math.cos(math.radians(25)))
         assert m.max_contraction_velocity == pytest.approx(10 * 0.07)
-        # rest pose in the middle of the joint's range (SPEC §8)
+        # rest pose in the middle of the joint's range (docs/method.md §11)
         joint = arm.joints[m.joint]
         assert m.rest_angle == pytest.approx(0.5 * (joint.lower + joint.upper))
         length, _ = muscle_path(arm, m, m.rest_angle)

@@ -1,4 +1,5 @@
-"""host.dynamics.motion: eq. 25 and its correctly differentiated eq. 26, 27 (SPEC §8)."""
+"""myoarm.host.dynamics.motion: eq. 25 and its correctly differentiated eq. 26, 27
+(docs/method.md §8)."""
 
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ def test_straight_arm_length_is_the_sum_of_the_two_segments():
 
 
 def test_wrapped_length_uses_radians():
-    # SPEC §3 correction: arc r·θ with θ in rad (the print's θ r / π with θ in degrees is wrong)
+    # eq. 1 corrected (docs/method.md §10 item 1): arc r·θ with θ in rad, not the print's θ r / π
+    # with θ in degrees
     theta = math.radians(70.0)
     length, arm = path_length_and_moment_arm(theta, +1, R, 0.18, R, 0.02)
     assert length == pytest.approx(0.18 + 0.02 + R * theta, abs=1e-15)

@@ -1,4 +1,4 @@
-"""Physics of the simulated servos (issue 3 §3, physics proofs; no pty)."""
+"""Physics of the simulated servos (physics proofs; no pty)."""
 
 from __future__ import annotations
 
@@ -9,40 +9,15 @@ import numpy as np
 import pytest
 from builders import motor_command
 
-from myoarm.firmware_profiles import Item, MotorFigures, Profile
+from myoarm.firmware_profiles import Profile, load_profile
 from myoarm.host.config.load import DEFAULT_ARM, load_arm, load_environment
 from myoarm.sim.motor import ACC_UNIT_TICKS, TICKS_PER_RAD, VEL_UNIT, VEL_UNIT_TICKS
 from myoarm.sim.plant import Plant, SensorNoise
 
 EXACT = SensorNoise(0.0, 0.0, 0.0)
 
-# REFERENCE.md figures, used until host.bus.profiles is there (and to pin the physics tests to
-# numbers they can state).
-_FIGURES = {
-    "XM430-W350": (1020, MotorFigures(353.5, 12.0, 4.1, 2.3, 46 * math.pi / 30, 0.23, 4.1 / 2.3,
-                                      True, 885), 0.00269, 80),
-    "XL430-W250": (1060, MotorFigures(258.5, 11.1, 1.4, 1.3, 57 * math.pi / 30, 0.13, 1.4 / 1.3,
-                                      False, 885), None, 72),
-}
-
-
-def _item(name, address, size, default, unit="", si_unit="", si=None, signed=False):
-    return Item(name, address, size, "RW", "RAM", default, None, None, signed, unit, si_unit, si)
-
-
 def profile(model: str) -> Profile:
-    try:
-        from myoarm.firmware_profiles import load_profile
-    except ImportError:
-        pass
-    else:
-        return load_profile(model)
-    number, motor, amps, tlimit = _FIGURES[model]
-    items = {"Temperature Limit": _item("Temperature Limit", 31, 1, tlimit),
-             "Moving Threshold": _item("Moving Threshold", 24, 4, 10)}
-    if amps is not None:
-        items["Present Current"] = _item("Present Current", 126, 2, None, "mA", "A", amps, True)
-    return Profile(model, number, 48, (1, 3, 4, 16), {1: 57600}, True, motor, items)
+    return load_profile(model)
 
 
 command = motor_command

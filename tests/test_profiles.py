@@ -1,4 +1,4 @@
-"""Firmware profiles against REFERENCE.md / e-manual facts, the loader's checks, unit helpers."""
+"""Firmware profiles against the ROBOTIS e-manual's facts, the loader's checks, unit helpers."""
 
 from __future__ import annotations
 
@@ -41,8 +41,8 @@ SDK_LAYOUT["XL430-W250"] = [a for a in SDK_LAYOUT["XM430-W350"] if a not in ((38
 SDK_LAYOUT["XL330-M288"] = sorted(SDK_LAYOUT["XM430-W350"] + [(62, 1)])
 EMANUAL_EXTRA = {"XL330-M288": {(60, 1), (147, 1)}}
 
-# REFERENCE.md's X-series table: address → (size, name).
-REFERENCE_TABLE = {
+# The e-manual's X-series control table: address → (size, name).
+EMANUAL_TABLE = {
     0: (2, "Model Number"), 6: (1, "Firmware Version"), 7: (1, "ID"), 8: (1, "Baud Rate"),
     9: (1, "Return Delay Time"), 10: (1, "Drive Mode"), 11: (1, "Operating Mode"),
     44: (4, "Velocity Limit"), 48: (4, "Max Position Limit"), 52: (4, "Min Position Limit"),
@@ -72,11 +72,11 @@ def test_cached():
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_layout_matches_sdk_and_reference(model):
+def test_layout_matches_sdk_and_emanual(model):
     prof = load_profile(model)
     layout = {(it.address, it.size) for it in prof.items.values()}
     assert layout == set(SDK_LAYOUT[model]) | EMANUAL_EXTRA.get(model, set())
-    for addr, (size, name) in REFERENCE_TABLE.items():
+    for addr, (size, name) in EMANUAL_TABLE.items():
         it = prof.item(name)
         assert (it.address, it.size) == (addr, size), name
         assert prof.at(addr) is it
@@ -141,7 +141,7 @@ def test_model_defaults():
     assert [xm[g] for g in gains] == [800, 0, 0, 1920, 100]
     assert [xl[g] for g in gains] == [640, 0, 4000, 1000, 100]
     assert [x3[g] for g in gains] == [400, 0, 0, 1600, 180]
-    # REFERENCE.md says 350 for the XM430-W350; the current e-manual table says 200.
+    # the current e-manual table gives 200 for the XM430-W350 (not 350)
     assert xm["Velocity Limit"] == 200
     assert xl["Velocity Limit"] == 265 and x3["Velocity Limit"] == 445
     assert xm["Current Limit"] == 1193 and x3["Current Limit"] == 1750

@@ -1,4 +1,4 @@
-"""Protocol 2.0 framing: e-manual / REFERENCE.md vectors, DynamixelSDK cross-checks, the
+"""Protocol 2.0 framing: ROBOTIS e-manual vectors, DynamixelSDK cross-checks, the
 device-side parser under fuzzing (garbage, corruption, truncation, timing)."""
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def h(text: str) -> bytes:
     return bytes.fromhex(text)
 
 
-# (id, instruction, params, packet) from REFERENCE.md and the e-manual's Protocol 2.0 page.
+# (id, instruction, params, packet) from the e-manual's Protocol 2.0 page.
 INSTRUCTION_VECTORS = [
     (1, Inst.PING, "", "FF FF FD 00 01 03 00 01 19 4E"),
     (0xFE, Inst.PING, "", "FF FF FD 00 FE 03 00 01 31 42"),

@@ -1,4 +1,4 @@
-"""The renderer (issue 5): instance geometry, and real offscreen frames through EGL (llvmpipe).
+"""The renderer: instance geometry, and real offscreen frames through EGL (llvmpipe).
 
 Offscreen tests skip only where no OpenGL context can be created and CI is unset; in CI a
 missing context fails.

@@ -1,4 +1,4 @@
-"""`myoarm render`, the frames grid of `myoarm paper` and `myoarm bench render` (issue 5 §3, §5).
+"""`myoarm render`, the frames grid of `myoarm paper` and `myoarm bench render`.
 
 Real offscreen rendering through EGL; skipped with a reason only where no OpenGL context can
 be created and CI is unset.

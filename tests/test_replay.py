@@ -1,4 +1,4 @@
-"""`myoarm replay` and the offline pipeline (issue 6 §1 offline part, §3 replay and exchange).
+"""`myoarm replay` and the offline pipeline (docs/method.md §9), with the exchange formats.
 
 Real files throughout: a log written by LogWriter, an unevenly sampled angle CSV and an OpenSim
 .mot, all of the thesis motion (eq. 25, held 0.2 s before and after) measured with the XM430's

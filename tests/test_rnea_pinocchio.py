@@ -1,4 +1,5 @@
-"""host.dynamics.rnea against an independent implementation: pinocchio.rnea (SPEC §4)."""
+"""myoarm.host.dynamics.rnea against an independent implementation: pinocchio.rnea
+(docs/method.md §4)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The emulated arm seen through the SDK: sensors against ground truth, and the physics proofs
-of issue 3 §3 end to end (gravity held, step settles, torque off falls)."""
+end to end (gravity held, step settles, torque off falls)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from sdk_retry import expect
 from myoarm.firmware_profiles import load_profile
 from myoarm.sim.process import SimProcess
 
-# Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
-# (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
+# Real time against the emulator, on a machine that can freeze a process now and then (see
+# tests/sdk_retry.py): a failure is run again, twice, before it counts.
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 
 TORQUE, PROFILE_ACC, PROFILE_VEL, GOAL = 64, 108, 112, 116

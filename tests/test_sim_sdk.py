@@ -1,4 +1,4 @@
-"""The emulator through the unmodified dynamixel-sdk over a pseudo-terminal (issue 3 §3).
+"""The emulator through the unmodified dynamixel-sdk over a pseudo-terminal.
 
 Each test talks to a served emulator (`myoarm sim serve` in a child process) exactly as the
 host talks to real servos: PortHandler, PacketHandler(2.0) and the group helpers.
@@ -25,8 +25,8 @@ from sdk_retry import expect
 
 from myoarm.sim.process import SimProcess
 
-# Real time against the emulator on a VM that now and then freezes a process for 10-140 ms
-# (see tests/sdk_retry.py): a failure is run again, twice, before it counts.
+# Real time against the emulator, on a machine that can freeze a process now and then (see
+# tests/sdk_retry.py): a failure is run again, twice, before it counts.
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 
 # control-table addresses (X-series)

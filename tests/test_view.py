@@ -1,4 +1,4 @@
-"""`myoarm view` in a real glfw window under Xvfb (issue 5): `--screenshot` writes the picture.
+"""`myoarm view` in a real glfw window under Xvfb: `--screenshot` writes the picture.
 
 The test starts its own Xvfb on a free display (-displayfd). Without Xvfb it skips with a
 reason when CI is unset; in CI (which installs xvfb) it fails.

@@ -5,32 +5,28 @@ A benchmark module provides:
     add_arguments(parser: argparse.ArgumentParser)     its options (light imports only)
     run(args, console) -> dict                         prints a human summary on `console`,
                                                        returns the JSON-able result
-The result is printed as ONE JSON object on the last line of stdout. To add a benchmark, add
-its module name to BENCHES.
+The result is printed as ONE JSON object on the last line of stdout (keys: docs/formats.md).
+To add a benchmark, add its module to BENCHES.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from types import ModuleType
 
+from myoarm.bench import bus, estimator, latency, render, sim
 from myoarm.host.cli.common import HelpFormatter
 
-# NAME → importable module implementing it
-BENCHES: dict[str, str] = {
-    "estimator": "myoarm.bench.estimator",
-    "sim": "myoarm.bench.sim",
-    "bus": "myoarm.bench.bus",
-    "render": "myoarm.bench.render",
-    "latency": "myoarm.bench.latency",
+# NAME → the module implementing it (each imports its heavy parts inside run())
+BENCHES: dict[str, ModuleType] = {
+    "estimator": estimator, "sim": sim, "bus": bus, "render": render, "latency": latency,
 }
 
 
 def load_bench(name: str) -> ModuleType:
-    return importlib.import_module(BENCHES[name])
+    return BENCHES[name]
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -51,9 +51,10 @@ def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True) -> No
     """--arm, [--env], --motion, --rate, --force-velocity."""
     parser.add_argument(
         "--arm",
-        metavar="FILE",
+        metavar="NAME|FILE",
         default=None,
-        help="arm description (TOML); default: the thesis arm configs/arm/miyabe1997.toml",
+        help="arm description: a built-in arm's name or a TOML file (default: miyabe1997, "
+        "the thesis arm; 'myoarm configs' lists the built-in files)",
     )
     if env:
         parser.add_argument(
@@ -65,10 +66,11 @@ def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True) -> No
         )
     parser.add_argument(
         "--motion",
-        metavar="FILE",
+        metavar="NAME|FILE",
         default=None,
-        help="motion TOML (eq. 25: per-joint start and delta angles, duration); default: the "
-        "thesis motion configs/motion/thesis.toml (T = 1 s)",
+        help="motion (eq. 25: per-joint start and delta angles, duration): a built-in "
+        "motion's name or a TOML file (default: thesis, T = 1 s; servo-demo is the same "
+        "motion in T = 3 s)",
     )
     parser.add_argument(
         "--rate",

@@ -59,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def lookup(text: str) -> tuple[str, str]:
     """(kind, name) of `text`: KIND/NAME, or a NAME that only one kind has."""
-    from myoarm.host.config import KINDS, builtin_file, catalog
+    from myoarm.host.config import KINDS, catalog
     from myoarm.host.errors import ConfigError
 
     listing = catalog()
@@ -67,7 +67,9 @@ def lookup(text: str) -> tuple[str, str]:
     if name:
         if kind not in KINDS:
             raise ConfigError(None, "KIND/NAME", f"a kind among {', '.join(KINDS)}", repr(text))
-        builtin_file(kind, name)  # ConfigError listing the names of that kind
+        if name not in listing[kind]:
+            raise ConfigError(None, "KIND/NAME", f"one of the built-in {kind} files "
+                              f"{', '.join(f'{kind}/{n}' for n in listing[kind])}", repr(text))
         return kind, name
     kinds = [k for k, names in listing.items() if text in names]
     if len(kinds) == 1:

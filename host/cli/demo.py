@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
         description=(
             "Start the emulated arm (two XM430-W350 in a child process, reached through the "
-            "same SDK code as real servos), play configs/motion/servo-demo.toml at 200 Hz in "
+            "same SDK code as real servos), play the built-in servo-demo motion at 200 Hz in "
             "environment B (gravity), read the joints back every cycle and estimate the "
             "muscles from the measured angles. With a display (DISPLAY set) the live window "
             "shows them while the arm moves (keys as in 'myoarm live') and closes 3 s after "

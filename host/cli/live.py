@@ -43,10 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
             "before the end)."
         ),
     )
-    parser.add_argument("--hardware", metavar="FILE",
-                        help="hardware TOML: port, baud, IDs, models, zero offsets, directions, "
-                             "limits (e.g. configs/hardware/xm430-pair.toml); default: the "
-                             "emulator's servos")
+    parser.add_argument("--hardware", metavar="NAME|FILE",
+                        help="hardware file: port, baud, IDs, models, zero offsets, directions, "
+                             "limits — a TOML file, or a built-in one's name (xm430-pair; copy "
+                             "it with 'myoarm configs copy hardware/xm430-pair FILE' to edit "
+                             "it); default: the emulator's servos")
     parser.add_argument("--sim", action="store_true",
                         help="use the emulator (child process) even with --hardware: its IDs "
                              "and models come from the hardware file (default without "
@@ -58,13 +59,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "ID 2 on J2, XM430-W350, 2048 = 0 rad)")
     parser.add_argument("--baud", metavar="B", type=int,
                         help="bit/s (default: the hardware file's, 1000000 for the emulator)")
-    parser.add_argument("--arm", metavar="FILE", help="arm TOML (default: the thesis arm)")
+    parser.add_argument("--arm", metavar="NAME|FILE",
+                        help="arm: a built-in name or a TOML file (default: miyabe1997, the "
+                             "thesis arm)")
     parser.add_argument("--env", metavar="A|B|C|FILE", default="B",
                         help="environment of the arm, for the torque check and the emulator's "
                              "physics (default: B, gravity)")
-    parser.add_argument("--motion", metavar="FILE",
-                        help="eq. 25 motion (default: configs/motion/servo-demo.toml, the thesis "
-                             "motion slowed to what an XM430-W350 can follow)")
+    parser.add_argument("--motion", metavar="NAME|FILE",
+                        help="eq. 25 motion: a built-in name or a TOML file (default: "
+                             "servo-demo, the thesis motion slowed to what an XM430-W350 can "
+                             "follow)")
     parser.add_argument("--rate", metavar="HZ", type=positive_rate, default=200.0,
                         help="cycles per second (default: 200; at most what the bus carries)")
     parser.add_argument("--duration", metavar="S", type=float,

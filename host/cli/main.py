@@ -1,4 +1,4 @@
-"""`myoarm` entry point: one subcommand per module (estimate, paper, bench).
+"""`myoarm` entry point: one subcommand per module of this package.
 
 Errors a user can cause — a bad configuration file (ConfigError), bad samples or options
 (InputError), an unreadable input or unwritable output (OSError), bad command-line syntax —
@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 from myoarm.host.cli import (
     bench,
+    configs,
     demo,
     estimate,
     live,
@@ -31,7 +32,7 @@ from myoarm.host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
 SUBCOMMANDS = (demo, estimate, paper, render, live, log, scan, setup_servos, sim, bench, view,
-               replay)
+               replay, configs)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""`myoarm replay`: the offline estimator on a log, an angle CSV or an OpenSim .mot (issue 6 §3)."""
+"""`myoarm replay`: the offline estimator on a log, an angle CSV or an OpenSim .mot."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ Inputs (LOG), recognised by content, then by extension:
                  angles in rad, any rate, possibly uneven; an empty field or nan = missing
   FILE.mot       OpenSim motion: time (s) and one column per joint named like it
                  (case-insensitive), degrees unless the header says inDegrees=no
-Offline pipeline (host/replay/pipeline.py):
+Offline pipeline (docs/method.md §9):
   1. uniform resample at the input's median rate 1/median(dt), at most 1000 Hz
   2. missing samples are never zero-filled: gaps up to max(50 ms, 2.5 median intervals) are
      bridged linearly, longer ones stay missing (nan)
@@ -61,9 +61,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("source", metavar="LOG", type=Path,
                         help="a myoarm log (JSONL), a t,q_<J>... CSV or an OpenSim .mot")
-    parser.add_argument("--arm", metavar="FILE", default=None,
-                        help="arm description (TOML); default: the thesis arm "
-                        "configs/arm/miyabe1997.toml")
+    parser.add_argument("--arm", metavar="NAME|FILE", default=None,
+                        help="arm: a built-in name or a TOML file (default: miyabe1997, the "
+                        "thesis arm)")
     parser.add_argument("--env", metavar="A|B|C|FILE", default=None,
                         help="environment: A no gravity/no load, B gravity (-z, 9.8 m/s^2), C "
                         "gravity and a 1 kg load at the tip, or an environment TOML file "
@@ -176,8 +176,9 @@ def torque_check_dir(args: argparse.Namespace) -> Path | None:
 
 
 def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
-    """The torque cross-check of a replayed log (host.crosscheck): <log stem>-torque.csv/.png/
-    .json — against the emulator's truth when the log names one (sim runs record it)."""
+    """The torque cross-check of a replayed log (myoarm.host.crosscheck):
+    <log stem>-torque.csv/.png/.json — against the emulator's truth when the log names one (sim
+    runs record it)."""
     from myoarm.host.crosscheck import crosscheck_log, read_truth, write_crosscheck
     from myoarm.host.errors import InputError
 
@@ -232,7 +233,7 @@ def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
 
 def replay_animation(arm, source, spec: str):
     """The window's Animation: the source replayed in A, B, C (and the --env file), 200 frames/s
-    (host.render.window.build_log_animation); no ghost unless the source is a log."""
+    (myoarm.host.animation.animations.build_log_animation); no ghost unless the source is a log."""
     import dataclasses
 
     from myoarm.host.animation.animations import build_log_animation

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from myoarm.host.cli.common import HelpFormatter
 
@@ -22,13 +21,16 @@ def register(sub: argparse._SubParsersAction) -> None:
             "old, new per servo). Torque stays off: support the arm first."
         ),
     )
-    parser.add_argument("--hardware", metavar="FILE", type=Path, required=True,
-                        help="hardware TOML (e.g. configs/hardware/xm430-pair.toml)")
+    parser.add_argument("--hardware", metavar="NAME|FILE", required=True,
+                        help="hardware file: a TOML file (your copy of the built-in one: "
+                             "'myoarm configs copy hardware/xm430-pair FILE') or a built-in "
+                             "name (xm430-pair)")
     parser.add_argument("--port", metavar="P",
                         help="override the hardware file's port (a device, a `myoarm sim "
                              "serve` pty, or 'sim')")
-    parser.add_argument("--arm", metavar="FILE",
-                        help="arm TOML the joints belong to (default: the thesis arm)")
+    parser.add_argument("--arm", metavar="NAME|FILE",
+                        help="arm the joints belong to: a built-in name or a TOML file "
+                             "(default: miyabe1997, the thesis arm)")
     parser.add_argument("--dry-run", action="store_true",
                         help="only list what would change; write nothing")
     parser.set_defaults(func=run)

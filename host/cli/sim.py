@@ -27,7 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "unsilence ID, overload ID, hangup, quit), each answered by one JSON line."
         ),
     )
-    serve.add_argument("--arm", metavar="FILE", help="arm TOML (default: the thesis arm)")
+    serve.add_argument("--arm", metavar="NAME|FILE",
+                       help="arm: a built-in name or a TOML file (default: miyabe1997, the "
+                            "thesis arm)")
     serve.add_argument("--env", metavar="A|B|C|FILE", default="B",
                        help="environment: gravity and payload (default: B, gravity)")
     serve.add_argument("--servos", metavar="ID:MODEL,…", default=DEFAULT_SERVOS,

@@ -185,7 +185,8 @@ def _muscle(file: Path, spec: ArmSpec, k: int) -> Muscle:
     rest = value("rest_length_m")
     slack = value("tendon_slack_length_m")
     if slack is None:
-        # SPEC §5: relaxed, the fiber is at l0 and the tendon at slack: l0^T = l^MT - l0 cos α0.
+        # relaxed, the fiber is at l0 and the tendon at slack: l0^T = l^MT - l0 cos α0
+        # (docs/method.md §5)
         slack = rest - l0 * math.cos(pennation)
         if slack <= 0:
             raise bad(

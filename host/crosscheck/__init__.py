@@ -1,4 +1,4 @@
-"""Torque cross-check (issue 6 §4): servo torque vs inverse dynamics vs the emulator's truth."""
+"""Torque cross-check: servo torque vs inverse dynamics vs the emulator's truth."""
 
 from myoarm.host.crosscheck.plot import plot_crosscheck, write_crosscheck
 from myoarm.host.crosscheck.torque import (

@@ -1,20 +1,21 @@
-"""Torque cross-check (issue 6 §4): the servos' own torque, the inverse dynamics of the measured
-motion and, against the emulator, the true joint torque.
+"""Torque cross-check: the servos' own torque, the inverse dynamics of the measured motion and,
+against the emulator, the true joint torque (files: docs/formats.md, "The torque cross-check
+files").
 
 Three torques per joint, on one uniform time grid (the log's rate, log time t):
 
-- tau_id: the arm's inverse dynamics (host.dynamics.rnea) of the measured angles through the
-  replay's offline pipeline (host.replay.pipeline.offline_motion: uniform resample at the log's
-  rate, zero-phase Savitzky–Golay θ, θ̇, θ̈). NaN where the angles have a gap.
+- tau_id: the arm's inverse dynamics (myoarm.host.dynamics.rnea) of the measured angles through
+  the replay's offline pipeline (myoarm.host.replay.pipeline.offline_motion: uniform resample at
+  the log's rate, zero-phase Savitzky–Golay θ, θ̇, θ̈). NaN where the angles have a gap.
 - tau_servo: the servos' own estimate from the logged `cur`: current × the profile's
   torque_per_amp, or, for a servo without a current sensor (XL430: the log holds Present Load
   as a fraction of stall torque), load × stall_torque — the same factors as
-  host.bus.servos.ArmServos.torque_from_current. It includes the gear friction and the rotor's
-  reflected inertia (armature), which the arm's inverse dynamics does not: it is not expected to
-  match tau_id closely.
+  myoarm.host.bus.servos.ArmServos.torque_from_current. It includes the gear friction and the
+  rotor's reflected inertia (armature), which the arm's inverse dynamics does not: it is not
+  expected to match tau_id closely.
 - tau_true (emulator only): the torque the servos really delivered to the links, from the
-  emulator's truth file (`myoarm sim serve --truth FILE`, format in sim/truth.py), column
-  tau_arm_<J>, interpolated at host time start_monotonic + t.
+  emulator's truth file (`myoarm sim serve --truth FILE`; docs/formats.md, "The emulator's
+  truth file"), column tau_arm_<J>, interpolated at host time start_monotonic + t.
 
 "% RMS of peak" (rms_servo_pct, rms_true_pct), per joint j:
 
@@ -147,9 +148,10 @@ def id_torque_of_log(arm: Arm, env: Environment, log: Log,
                      window_s: float | None = None) -> IdTorque:
     """Inverse dynamics of the measured motion of `log`, on a uniform grid at the log's rate.
 
-    The angles are resampled (gaps up to MAX_GAP_S bridged, longer ones NaN) and smoothed
-    zero-phase (window_s: the Savitzky–Golay window, default filters.WINDOW_S); τ =
-    rnea(θ, θ̇, θ̈) in `env`. NaN wherever a joint's angle is missing.
+    The angles are resampled (gaps up to `gap_limit` bridged, longer ones NaN) and smoothed
+    zero-phase (window_s: the Savitzky–Golay window, default WINDOW_S of
+    myoarm.host.recording.filters); τ = rnea(θ, θ̇, θ̈) in `env`. NaN wherever a joint's angle
+    is missing.
     """
     c = log.cycles
     if len(c) == 0:

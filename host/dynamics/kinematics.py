@@ -1,4 +1,4 @@
-"""Planar forward kinematics of the serial arm (SPEC §2).
+"""Planar forward kinematics of the serial arm (docs/method.md §2).
 
 Joint J_i rotates about x; link L_i runs from J_i to J_{i+1} along its rotated z axis, so the
 arm lives in the world y-z plane and a point is a pair (y, z). With φ_i = θ_0 + … + θ_i the
@@ -19,13 +19,13 @@ from myoarm.host.model.arm import Arm
 def link_angles(arm: Arm, q: np.ndarray) -> np.ndarray:
     """Absolute link angles φ_i = θ_0 + … + θ_i, rad: (N, dof) → (N, n_joints)."""
     theta = arm.full_angles(q)
-    return np.cumsum(theta, axis=-1)  # SPEC §2: absolute angle of L_i is θ_0+…+θ_i
+    return np.cumsum(theta, axis=-1)  # absolute angle of L_i is θ_0+…+θ_i
 
 
 def link_directions(arm: Arm, q: np.ndarray) -> np.ndarray:
     """Unit vectors u_i of the links in world (y, z): (N, dof) → (N, n_joints, 2)."""
     phi = link_angles(arm, q)
-    return np.stack((-np.sin(phi), np.cos(phi)), axis=-1)  # SPEC §2: Rot_x(φ)·e_z, (y, z) part
+    return np.stack((-np.sin(phi), np.cos(phi)), axis=-1)  # Rot_x(φ)·e_z, (y, z) part
 
 
 def joint_positions(arm: Arm, q: np.ndarray) -> np.ndarray:
@@ -37,5 +37,5 @@ def joint_positions(arm: Arm, q: np.ndarray) -> np.ndarray:
     lengths = np.array([link.length for link in arm.links])
     steps = lengths[:, None] * u  # l_i · Rot(e_ix, θ_i) · e_iz
     out = np.zeros(u.shape[:-2] + (u.shape[-2] + 1, 2))
-    out[..., 1:, :] = np.cumsum(steps, axis=-2)  # SPEC §2: p_0 = O, p_{i+1} = p_i + l_i·u_i
+    out[..., 1:, :] = np.cumsum(steps, axis=-2)  # p_0 = O, p_{i+1} = p_i + l_i·u_i
     return out

@@ -1,4 +1,5 @@
-"""The thesis motion, eq. 25, with correctly differentiated velocity and acceleration (SPEC §8).
+"""The thesis motion, eq. 25, with correctly differentiated velocity and acceleration
+(docs/method.md §8).
 
 θ(t) = (9Δ/16)(-cos(πt/T) + cos(3πt/T)/9) + θ0 + Δ/2 moves from θ0 to θ0 + Δ in time T with
 zero velocity and acceleration at both ends. The printed eq. 26-27 drop the factors π/T and
@@ -30,14 +31,14 @@ def motion_angle(t, start, delta, duration):
 def motion_velocity(t, delta, duration):
     """θ̇(t), rad/s (eq. 26 with the factor π/T restored)."""
     w = np.pi / duration
-    # eq. 26 (corrected, SPEC §8)
+    # eq. 26 (corrected, docs/method.md §8)
     return (9.0 * delta / 16.0) * w * (np.sin(w * t) - np.sin(3.0 * w * t) / 3.0)
 
 
 def motion_acceleration(t, delta, duration):
     """θ̈(t), rad/s² (eq. 27 with the factor (π/T)² restored)."""
     w = np.pi / duration
-    # eq. 27 (corrected, SPEC §8)
+    # eq. 27 (corrected, docs/method.md §8)
     return (9.0 * delta / 16.0) * w * w * (np.cos(w * t) - np.cos(3.0 * w * t))
 
 

@@ -1,4 +1,5 @@
-"""Recursive Newton–Euler inverse dynamics of the planar serial arm (SPEC §4, thesis App. A).
+"""Recursive Newton–Euler inverse dynamics of the planar serial arm (docs/method.md §4;
+thesis App. A, corrected as in docs/method.md §10 item 8).
 
 The textbook algorithm (e.g. Craig, *Introduction to Robotics*, §6.5) specialised to a chain
 whose joint axes are all parallel to the world x axis. Everything is expressed in the world
@@ -20,8 +21,8 @@ is τ_i = n_i — the actuator torque, the same convention as pinocchio.rnea.
 The per-sample kernel `rnea_sample` is allocation-free: the outward pass carries only scalars
 to the tip and parks φ_i in `tau[i]`; the inward pass walks back, undoing the outward
 recursions (ω, ω̇, a) and overwriting `tau[i]` with n_i. It can be called from other njit code;
-it is compiled with inline="always" (numba IR inlining into the caller), which makes the batch
-loop ~40 % faster than a real call per sample.
+it is compiled with inline="always" (numba IR inlining into the caller) so that the batch loop
+does not pay for a real call per sample.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def rnea_params(arm: Arm, env: Environment) -> RneaParams:
 
 @numba.njit(cache=True, inline="always")
 def rnea_sample(lengths, coms, masses, inertias, gy, gz, payload, theta, thetad, thetadd, tau):
-    """Joint torques of one sample (SPEC §4): writes τ_i (N m) of every joint into `tau`.
+    """Joint torques of one sample (docs/method.md §4): writes τ_i (N m) of every joint into `tau`.
 
     theta, thetad, thetadd: full joint arrays (n_joints,), rad, rad/s, rad/s²; a fixed joint has
     its constant angle and zero rate. `tau` (n_joints,) may not alias the inputs.

@@ -1,4 +1,5 @@
-"""The estimate CSV (issue 2 §4): one row per sample, SI units, written atomically.
+"""The estimate CSV: one row per sample, SI units, written atomically (docs/formats.md, "The
+estimate CSV").
 
 Columns, in this order (joint and muscle names come from the arm file):
 
@@ -11,7 +12,7 @@ Columns, in this order (joint and muscle names come from the arm file):
       lt_<M>                  tendon length, m
       ft_<M>                  tendon force, N
       arm_<M>                 signed moment arm, m (torque about the spanned joint's +x per N)
-      flags_<M>               integer bitmask (host.muscles.flags.MuscleFlag)
+      flags_<M>               integer bitmask (myoarm.host.muscles.flags.MuscleFlag)
 
 Floats are written with the shortest repr that round-trips exactly (Python's repr), NaN as
 ``nan``; flags as plain integers.

@@ -1,5 +1,5 @@
-"""summary.json of `myoarm paper`: per environment and muscle, the numbers the README's
-"Reproduction" section compares with the thesis's claims (SPEC §8)."""
+"""summary.json of `myoarm paper`: per environment and muscle, the numbers docs/reproduction.md
+compares with the thesis's claims."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`myoarm demo` / `make demo` (issue 6 §5): the whole demonstrator in one command.
+"""`myoarm demo` / `make demo`: the whole demonstrator in one command.
 
 The simulated arm (the emulator in a child process, through the same code as real servos) plays
 the servo-demo motion in environment B — gravity; the estimate assumes the same environment as

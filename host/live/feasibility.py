@@ -1,10 +1,10 @@
-"""Can the servos follow a motion? Checked before anything moves (issue 4 §2).
+"""Can the servos follow a motion? Checked before anything moves.
 
 Two checks per joint, on the motion sampled at the loop's rate (plus T/2, where eq. 25 peaks
 in speed, and T):
 
 - speed: the peak |q̇| against the servo's no-load speed ω0;
-- torque: the inverse-dynamics torque τ(t) of the arm in its environment (host.dynamics)
+- torque: the inverse-dynamics torque τ(t) of the arm in its environment (myoarm.host.dynamics)
   against the servo's torque–speed line at rated voltage,
   τ_max(ω) = τ_stall · (1 − |ω|/ω0)  (0 beyond ω0).
   The line is the motoring limit; when braking (τ and ω opposite) a DC motor can give more,

@@ -1,11 +1,12 @@
-"""The live estimate (issue 6 §2): measured cycles → θ, θ̇, θ̈ → muscle states, sample by sample.
+"""The live estimate: measured cycles → θ, θ̇, θ̈ → muscle states, sample by sample.
 
 The view follows the run's log as it is written (myoarm.host.recording.follower: the live
 loop's own log line is the hand-over, so the bus loop does no extra work and never waits for
 the view) and feeds every new cycle to `LiveEstimate.feed`, once per frame. Per sample:
 
-- the causal Kalman estimator (host.recording.filters.CausalEstimator) turns the measured angle
-  and the servos' Present Velocity into θ, θ̇, θ̈ (a missing angle only predicts);
+- the causal Kalman estimator (myoarm.host.recording.filters.CausalEstimator; docs/method.md §9)
+  turns the measured angle and the servos' Present Velocity into θ, θ̇, θ̈ (a missing angle only
+  predicts);
 - a StreamingEstimator in the shown environment (A, B, C, or the run's own) turns them into
   muscle states; switching environment switches the estimator from the next sample on (the
   motion does not change, the estimate does);
@@ -35,7 +36,7 @@ CLIP_RAD = math.radians(0.5)  # filtered angles this far past a joint's stop are
 
 
 def torque_per_unit(metadata) -> np.ndarray:
-    """N·m per logged `cur` unit per joint from the log's servo models (host.crosscheck:
+    """N·m per logged `cur` unit per joint from the log's servo models (myoarm.host.crosscheck:
     torque per amp, or stall torque for servos logging load); NaN without servo models."""
     from myoarm.firmware_profiles import torque_factors
     from myoarm.host.crosscheck.torque import profiles_of_metadata
@@ -135,7 +136,8 @@ class LiveEstimate:
             self.active = name
 
     def feed(self, record: dict) -> None:
-        """One cycle record of the live loop (host.live.loop: t, q, qd, cur, cmd_q, phase)."""
+        """One cycle record of the live loop (myoarm.host.live.loop): t, q, qd, cur, cmd_q,
+        phase."""
         t = float(record["t"])
         q = np.asarray(record["q"], dtype=float)
         theta, thetad, thetadd = self.filter.step(t, q, np.asarray(record["qd"], dtype=float))

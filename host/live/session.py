@@ -122,8 +122,10 @@ def _check_limits(hardware: Hardware, motion) -> None:
 
 def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
                 stop=None) -> LiveOutcome:
-    """One run. on_cycle(record) after every cycle and `stop` (a host.live.loop.StopRequest)
-    as in host.live.loop.run_live."""
+    """One run. on_cycle(record) after every cycle and `stop` (a loop.StopRequest) as in
+    loop.run_live."""
+    if Path(request.log).exists():  # before the emulator writes its truth file beside it
+        raise InputError(f"{request.log}: a log is already there (not overwriting it)")
     arm = load_arm(request.arm or DEFAULT_ARM)
     env = load_environment(request.env)
     motion = load_motion(request.motion or DEFAULT_LIVE_MOTION, arm)

@@ -1,12 +1,12 @@
-"""`myoarm live` with its window (issue 6 §2): the bus loop here, the view in a child process.
+"""`myoarm live` with its window: the bus loop here, the view in a child process.
 
-The view (myoarm.host.live.view_process) starts first and reports "ready" once its window exists — a
-window that cannot open fails the run before anything moves. Then the run goes exactly as with
---no-view (main thread, signals, torque off on every exit); the view follows the log the loop
-writes, so frames may drop but bus cycles never wait for them. Every CHILD_CHECK_CYCLES cycles
-the loop looks whether the view is still there: a closed window stops the run ("window
-closed", torque off). After the run the view stays open on the final state until it is closed
-(or ends by itself with exit_at_end / offscreen).
+The view (myoarm.host.live.view_process) starts first and reports "ready" once its window
+exists — a window that cannot open fails the run before anything moves. Then the run goes
+exactly as with --no-view (main thread, signals, torque off on every exit); the view follows the
+log the loop writes, so frames may drop but bus cycles never wait for them. Every
+CHILD_CHECK_CYCLES cycles the loop looks whether the view is still there: a closed window stops
+the run ("window closed", torque off). After the run the view stays open on the final state
+until it is closed (or ends by itself with exit_at_end / offscreen).
 """
 
 from __future__ import annotations

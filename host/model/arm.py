@@ -1,16 +1,16 @@
-"""The frozen arm description: joints, links, muscles (SPEC §2, §3, §5, §8).
+"""The frozen arm description: joints, links, muscles (docs/method.md §2, §3, §5, §8).
 
 Everything here is immutable once built and in SI units (m, kg, N, rad, s). Algorithms take a
 model plus arrays of samples; nothing in this module holds per-sample state.
 
-Geometry (SPEC §2): joint J_i rotates about its frame's x axis; link L_i joins J_i to J_{i+1}
-along the (rotated) z axis, so the arm moves in the y-z plane. The absolute angle of L_i is
-θ_0 + … + θ_i. ``joints[i]`` is the proximal joint of ``links[i]``; the free end J_{n+1} is
+Geometry (docs/method.md §2): joint J_i rotates about its frame's x axis; link L_i joins J_i to
+J_{i+1} along the (rotated) z axis, so the arm moves in the y-z plane. The absolute angle of L_i
+is θ_0 + … + θ_i. ``joints[i]`` is the proximal joint of ``links[i]``; the free end J_{n+1} is
 ``Arm.tip``.
 
-Muscles (SPEC §3): muscle k spans joint J_j (a moving joint, j ≥ 1) and attaches to link
-L_{j-1} (origin) and link L_j (insertion), both on the same side of the arm: ``side = +1`` is
-φ = +90° (+y in the link frame), ``side = -1`` is φ = −90°. Heights are measured from each
+Muscles (docs/method.md §3): muscle k spans joint J_j (a moving joint, j ≥ 1) and attaches to
+link L_{j-1} (origin) and link L_j (insertion), both on the same side of the arm: ``side = +1``
+is φ = +90° (+y in the link frame), ``side = -1`` is φ = −90°. Heights are measured from each
 link's proximal joint along its axis.
 """
 
@@ -41,7 +41,7 @@ class Joint:
 
 @dataclass(frozen=True)
 class Link:
-    """A homogeneous solid cylinder (SPEC §2): its mass includes the muscles on it."""
+    """A homogeneous solid cylinder (docs/method.md §2): its mass includes the muscles on it."""
 
     name: str
     length: float  # m, J_i to J_{i+1}
@@ -55,12 +55,12 @@ class Link:
 
     @property
     def inertia_transverse(self) -> float:
-        """Moment of inertia about a transverse axis through the COM, kg m² (SPEC §4)."""
+        """Moment of inertia about a transverse axis through the COM, kg m² (docs/method.md §4)."""
         return self.mass * (3.0 * self.radius**2 + self.length**2) / 12.0
 
     @property
     def inertia_axial(self) -> float:
-        """Moment of inertia about the link axis, kg m² (SPEC §4)."""
+        """Moment of inertia about the link axis, kg m² (docs/method.md §4)."""
         return 0.5 * self.mass * self.radius**2
 
 
@@ -73,7 +73,7 @@ class Attachment:
 
 @dataclass(frozen=True)
 class Muscle:
-    """One musculotendon unit spanning one joint (Zajac 1989 as in SPEC §5)."""
+    """One musculotendon unit spanning one joint (Zajac 1989 as in docs/method.md §5)."""
 
     name: str
     joint: int  # index of the spanned (moving) joint in Arm.joints
@@ -152,7 +152,7 @@ class Arm:
 
 @dataclass(frozen=True)
 class Environment:
-    """Gravity and a payload carried as a point mass at the tip (SPEC §8: A, B, C)."""
+    """Gravity and a payload carried as a point mass at the tip (docs/method.md §8: A, B, C)."""
 
     name: str
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s², world frame

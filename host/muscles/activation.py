@@ -1,4 +1,5 @@
-"""Step 3 of SPEC §6: the activation at which the fiber makes the tendon's force.
+"""Step 7 of docs/method.md §6 (step 3 of thesis §4.3): the activation at which the fiber
+makes the tendon's force.
 
 Solve F̃^M(a, l̃^M, ṽ^M) cos α = F̃^T for a ∈ [0, 1]. The thesis scans a down from 1 in steps
 of 0.001; here the default (Hill) curve is linear in a below the cap of eq. 7, so a has a

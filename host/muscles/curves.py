@@ -1,4 +1,4 @@
-"""Zajac's dimensionless fiber and tendon curves (thesis §4.2; SPEC §5).
+"""Zajac's dimensionless fiber and tendon curves (thesis §4.2; docs/method.md §5).
 
 Lengths are normalised by the optimal fiber length l0^M, velocities by the maximum
 contraction velocity v0^M (positive when the fiber lengthens, as dl^M/dt in eq. 5 and 18),
@@ -15,11 +15,11 @@ from numba import njit
 # Tendon curve breakpoints (eq. 9): toe region up to 2 % strain, linear up to rupture at 10 %.
 TOE_STRAIN = 0.02
 RUPTURE_STRAIN = 0.1
-MAX_TENDON_FORCE = 37.5 * RUPTURE_STRAIN - 0.25  # 3.5 F0: what a tendon can bear (§4.1)
+MAX_TENDON_FORCE = 37.5 * RUPTURE_STRAIN - 0.25  # 3.5 F0: what a tendon can bear (thesis §4.1)
 
 # The default force-velocity curve: Hill's hyperbola when shortening, a hyperbola rising to an
 # eccentric plateau when lengthening, joined with equal slope at v = 0.
-HILL_SHAPE = 0.25  # Hill's a/F0 (REFERENCE: F = (1 + v)/(1 - v/0.25))
+HILL_SHAPE = 0.25  # Hill's a/F0: F = (1 + v)/(1 - v/0.25) when shortening (Hill 1938)
 ECCENTRIC_PLATEAU = 1.8
 _ECC_C = (ECCENTRIC_PLATEAU - 1.0) / (1.0 + 1.0 / HILL_SHAPE)  # slope 1 + 1/A at v = 0
 
@@ -65,8 +65,9 @@ def force_velocity_hill(v):
 def force_velocity_thesis_eq8(a, v):
     """F̃_a,dmp(a, ṽ) exactly as printed in the thesis.  # eq. 8
 
-    Not a usable curve (SPEC §5): 1.378 at a = 1, ṽ = 0 and negative for small a. Kept so the
-    print can be reproduced (option "thesis-eq8"); callers clamp the active force at 0.
+    Not a usable curve (docs/method.md §5): 1.378 at a = 1, ṽ = 0 and negative for small a.
+    Kept so the print can be reproduced (option "thesis-eq8"); callers clamp the active force
+    at 0.
     Undefined at a = 0 (sin(B a) = 0): returns 0 there.
     """
     if a <= 0.0:
@@ -136,5 +137,5 @@ def pennate_fiber_length(musculotendon_length, tendon_len, fiber_height):
 
 @njit(cache=True)
 def fiber_velocity(length_now, length_before, dt):
-    """v^M(t) = (l^M(t) − l^M(t − 1)) / Δt, backward difference.  # eq. 18"""
+    """v^M(t) = (l^M(t) − l^M(t − Δt)) / Δt, backward difference.  # eq. 18"""
     return (length_now - length_before) / dt

@@ -1,4 +1,5 @@
-"""Fiber-tendon equilibrium of one muscle (SPEC §6 steps 1, 4-6; thesis eq. 13-17).
+"""Fiber-tendon equilibrium of one muscle (docs/method.md §5 "Passive state",
+§6 steps 1, 4–5; thesis eq. 13-17).
 
 Two questions are asked of a muscle at a known musculotendon length l^MT:
 - passive: with a = 0, where do fiber and tendon balance, F̃^T(σ) = F̃_p(l̃^M) cos α?
@@ -95,7 +96,7 @@ def passive_equilibrium(lmt, l0m, l0t, w):
 def loaded_geometry(force, lmt, l0t, w):
     """Tendon strain, fiber length and cos α when the tendon carries force F̃^T.
 
-    Step 1 (eq. 13, 14) gives σ and l^T, step 2 (eq. 17) gives l^M. Returns
+    Step 4 of docs/method.md §6 (eq. 13, 14) gives σ and l^T, step 5 (eq. 17) gives l^M. Returns
     (σ, l^M, cos α, outcome); RUPTURE when F̃^T > 3.5, SLACK when l^MT ≤ l^T.
     """
     strain = tendon_strain(force)

@@ -1,4 +1,4 @@
-"""The muscle state estimator of SPEC §6, batch and streaming (thesis §4.3).
+"""The muscle state estimator of docs/method.md §6, batch and streaming (thesis §4.3).
 
 Per joint and sample: both (all) muscles passive first; the residual torque picks the agonist
 (the muscle whose moment arm has the residual's sign; with more than two muscles the one with
@@ -7,7 +7,7 @@ tendon strain and length (eq. 13, 14), fiber length (eq. 17), fiber velocity (eq
 activation follow. At most one muscle per joint is active.
 
 `estimate` takes arrays over time; `StreamingEstimator` takes one sample at a time and keeps
-its own history. Both run the kernels of host.muscles.kernel on the same numbers and agree
+its own history. Both run the kernels of myoarm.host.muscles.kernel on the same numbers and agree
 exactly.
 """
 
@@ -33,7 +33,7 @@ _RANGE_TOL = 1e-9  # rad: joint limits are inclusive up to rounding
 
 @dataclass(frozen=True)
 class EstimatorOptions:
-    """force_velocity: "hill" (default, SPEC §5) or "thesis-eq8" (the printed eq. 8)."""
+    """force_velocity: "hill" (default, docs/method.md §5) or "thesis-eq8" (the printed eq. 8)."""
 
     force_velocity: ForceVelocity = "hill"
 

@@ -4,7 +4,7 @@ from enum import IntFlag
 
 
 class MuscleFlag(IntFlag):
-    """Why a sample's muscle state is not a plain solution of SPEC §6.
+    """Why a sample's muscle state is not a plain solution of docs/method.md §6.
 
     SATURATED       1  the agonist at full activation (a = 1) cannot make the required force:
                        a is reported as 1 and the tendon force as the required one.

@@ -1,18 +1,19 @@
-"""Per-sample numba kernels of the estimator (SPEC §6), shared by the batch and streaming forms.
+"""Per-sample numba kernels of the estimator (docs/method.md §6), shared by the batch and
+streaming forms.
 
-A sample is estimated in two stages:
-1. `geometry_stage`: paths, passive equilibrium of every muscle, the agonist of each joint and
-   its tendon force, tendon and fiber lengths. Depends on this sample alone.
-2. `activation_stage`: fiber velocity by backward difference on the previous sample's fiber
-   length (eq. 18), then the agonist's activation. Depends on stage 1 of this sample and the
-   one before.
+A sample is estimated in two stages (the steps of docs/method.md §6):
+1. `geometry_stage` (steps 1–5): paths, passive equilibrium of every muscle, the agonist of
+   each joint and its tendon force, tendon and fiber lengths. Depends on this sample alone.
+2. `activation_stage` (steps 6–7): fiber velocity by backward difference on the previous
+   sample's fiber length (eq. 18), then the agonist's activation. Depends on stage 1 of this
+   sample and the one before.
 The batch form runs stage 1 over all samples, then stage 2 (both in parallel over samples);
 the streaming form runs both for one sample and keeps the last fiber lengths. Both call the
 same functions on the same numbers, so they agree bit for bit.
 
-Muscle parameters come packed in a float matrix (columns below) built by estimator.pack;
-per-sample results go to a float array out[n, k, field] (fields below), flags[n, k] and
-agonist[n, k].
+Muscle parameters come packed in a float matrix (columns below) built by
+myoarm.host.muscles.estimator.pack; per-sample results go to a float array out[n, k, field]
+(fields below), flags[n, k] and agonist[n, k].
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ N_PARAMS = 10
 LMT, ARM, STRAIN, LM, COS, FT, VEL, ACT, LM_NORM, LT, ALPHA = range(11)
 N_FIELDS = 11
 
-# flag bits, as host.muscles.flags.MuscleFlag
+# flag bits, as myoarm.host.muscles.flags.MuscleFlag
 F_SATURATED = 1
 F_INFEASIBLE = 2
 F_RUPTURE = 4
@@ -60,7 +61,7 @@ def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist):
         )  # eq. 1, 2
         o[LMT] = length
         o[ARM] = moment
-        s, l, c, f, outcome = passive_equilibrium(length, p[L0M], p[L0T], p[W])  # §6 step 1
+        s, l, c, f, outcome = passive_equilibrium(length, p[L0M], p[L0T], p[W])  # step 1
         o[STRAIN] = s
         o[LM] = l
         o[COS] = c
@@ -88,7 +89,7 @@ def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist):
             continue
         residual = tau[j] - passive_torque
         if abs(residual) <= RESIDUAL_TOL:
-            continue  # passive forces alone balance the joint (§6 step 2)
+            continue  # passive forces alone balance the joint (step 2)
         best = -1
         best_arm = 0.0
         for k in range(n_muscles):  # least force: the largest moment arm pulling the right way
@@ -121,7 +122,7 @@ def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist):
 
 @njit(cache=True)
 def activation_stage(n, mp, fv_model, dt, lm_before, out, flags, agonist):
-    """Stage 2 for sample n: fiber velocity (eq. 18), activation (§6 step 3), derived lengths.
+    """Stage 2 for sample n: fiber velocity (eq. 18), activation (step 7), derived lengths.
 
     lm_before: the fiber lengths of the sample before (NaN where unknown or none), dt the time
     since it (0 for the first sample).

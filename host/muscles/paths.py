@@ -32,7 +32,7 @@ def path_length_and_moment_arm(theta, side, r_origin, d_origin, r_insertion, h_i
     """
     if side * theta > 0.0:
         # convex side: along the proximal bone, round the joint (arc r·|θ|), along the distal bone
-        # (SPEC §3 correction of eq. 1: θ in radians, no 1/π)
+        # (eq. 1 corrected: θ in radians, no 1/π; docs/method.md §10 item 1)
         length = d_origin + h_insertion + r_insertion * abs(theta)
         return length, -side * r_insertion
     c = math.cos(theta)

@@ -1,4 +1,4 @@
-"""Muscle belly shape and colour (thesis §5.1, eq. 19-24; SPEC §7).
+"""Muscle belly shape and colour (thesis §5.1, eq. 19-24; docs/method.md §7).
 
 The belly is a spheroid along the muscle line whose volume stays that of the rest state:
 r_a = l^M / 2 along the line, r_b across it. Vectorised numpy: the renderer calls these on

@@ -1,4 +1,5 @@
-"""Motion import and muscle-state export for other tools (issue 6 §3).
+"""Motion import and muscle-state export for other tools (docs/formats.md: "Angle CSV input",
+"OpenSim `.mot` input", "OpenSim `.sto` output").
 
 - `read_angles_csv`: a plain CSV with the header ``t,q_<J1>,q_<J2>`` (joint names from the arm
   file, in the arm's order; time in s, angles in rad), any rate, possibly uneven; empty fields

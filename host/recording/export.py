@@ -7,7 +7,7 @@ CSV columns, in this order (joint names from the log's metadata; the thesis arm 
     q_<J>               rad      measured joint angle, per joint
     qd_<J>              rad/s    measured joint velocity, per joint
     cur_<J>             A        measured current — or the load as a fraction of stall for
-                                 servos without a current sensor (the log's metadata.cur_units)
+                                 servos without a current sensor (by the model in metadata.servos)
     missing             0/1      1 when any joint's reading is missing in that cycle
 
 One row per logged cycle (every phase: soft start, motion, hold). A value that did not arrive

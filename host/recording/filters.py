@@ -1,4 +1,5 @@
-"""From measured samples to θ, θ̇, θ̈ (issue 6 §1): resampling, offline smoothing, causal estimator.
+"""From measured samples to θ, θ̇, θ̈ (docs/method.md §9): resampling, offline smoothing, causal
+estimator.
 
 Measured angles are quantised (0.088° per count on the XM430), jittered and noisy; double
 differentiation amplifies all of it. Two paths:
@@ -8,8 +9,8 @@ differentiation amplifies all of it. Two paths:
 - online (live): `CausalEstimator`, a constant-acceleration Kalman filter per joint, fed one
   sample at a time; its lag is given by `measure_lag`.
 
-Missing samples are never zero-filled: gaps shorter than `MAX_GAP_S` are bridged by linear
-interpolation of the angle, longer ones stay NaN (and are marked in the gap mask).
+Missing samples are never zero-filled: gaps up to `max_gap_s` (default `MAX_GAP_S`) are bridged
+by linear interpolation of the angle, longer ones stay NaN (and are marked in the gap mask).
 """
 
 from __future__ import annotations

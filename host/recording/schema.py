@@ -31,7 +31,7 @@ COLUMNS: dict[str, dict[str, Any]] = {
            "description": "measured joint velocity (Present Velocity); null where missing"},
     "cur": {"unit": "A", "per_joint": True, "description": "measured current (Present "
             "Current), A; on servos without a current sensor the load as a fraction of stall "
-            "(Present Load), see metadata.cur_units; null where missing"},
+            "(Present Load; the servo model in metadata.servos says which); null where missing"},
     "missing": {"unit": "", "per_joint": True,
                 "description": "true where the joint's reading did not arrive this cycle"},
     "retries": {"unit": "", "description": "read retries in this cycle"},

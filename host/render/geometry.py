@@ -1,15 +1,16 @@
-"""Per-frame instance data of the arm scene: bones, joints, muscle bellies, tendons (SPEC §7).
+"""Per-frame instance data of the arm scene: bones, joints, muscle bellies, tendons
+(docs/method.md §7).
 
 World frame: the arm lives in the y–z plane (x = 0), z up. Every primitive is drawn from a
 unit mesh by a model matrix:
 
 - cylinders (bones, tendons): unit radius, axis along local z from -0.5 to 0.5;
 - spheres (joints, muscle bellies): unit radius; a belly scales it by (r_b, r_b, r_a) with its
-  local z along the muscle line (eq. 19-24 via host.muscles.shape).
+  local z along the muscle line (eq. 19-24 via myoarm.host.muscles.shape).
 
-A muscle's path (SPEC §3) is a polyline: on the concave side the straight chord from origin to
-insertion, on the convex side along the proximal bone surface, round the joint on an arc of
-the insertion link's radius, and along the distal bone surface. The belly is centred half-way
+A muscle's path (docs/method.md §3) is a polyline: on the concave side the straight chord from
+origin to insertion, on the convex side along the proximal bone surface, round the joint on an
+arc of the insertion link's radius, and along the distal bone surface. The belly is centred half-way
 along the path (lifted by BELLY_LIFT·r_b to the muscle's side, so that it lies on the bone);
 the tendons run along the path from the attachments to the belly's ends, in TENDON_SEGMENTS
 short cylinders each, so a wrapped tendon follows the bend.
@@ -139,7 +140,7 @@ def muscle_polylines(arm: Arm, q: np.ndarray, lift: float = TENDON_RADIUS) -> np
         insertion = pos[:, j] + s * r_i * v[:, j] + m.insertion.height * u[:, j]
         straight = origin[:, None] + (insertion - origin)[:, None] * np.linspace(0, 1, k)[:, None]
         # convex side: down the proximal bone to the joint's level, round the joint, up the
-        # distal bone (SPEC §3, the wrapped case)
+        # distal bone (docs/method.md §3, the wrapped case)
         psi = phi[:, i, None] + w * (phi[:, j] - phi[:, i])[:, None]  # (F, ARC_POINTS)
         arc = pos[:, j, None] + s * r_i * np.stack((np.cos(psi), np.sin(psi)), axis=-1)
         level = pos[:, j] + s * r_o * v[:, i]

@@ -1,4 +1,4 @@
-"""The HUD (issue 5 §1 "Overlays"): time, source, environment, per-muscle activation bars and
+"""The HUD: time, source, environment, per-muscle activation bars and
 joint torques, drawn in screen space over the scene in the same GL pass.
 
 Text is rendered with PIL into one RGBA image, uploaded as a texture only when the text changes
@@ -156,7 +156,8 @@ def _glyph(ch: str, size: int) -> tuple[np.ndarray, float]:
 @functools.lru_cache(maxsize=4096)
 def _line_image(text: str, size: int) -> np.ndarray:
     """One line of text as (h, w, 4) uint8 RGBA, composed from cached glyphs (no kerning): a
-    live HUD changes a few numbers every frame, and PIL draws a line in ≈ 0.3–0.7 ms."""
+    live HUD changes a few numbers every frame, and drawing whole lines with PIL each frame
+    costs too much of the frame."""
     glyphs = [_glyph(ch, size) for ch in text]
     xs = np.floor(np.concatenate([[0.0], np.cumsum([g[1] for g in glyphs])])).astype(int)
     height = glyphs[0][0].shape[0] if glyphs else 1

@@ -1,4 +1,4 @@
-"""The live window (issue 5): moderngl-window with the glfw backend, drawing the same Scene as
+"""The live window: moderngl-window with the glfw backend, drawing the same Scene as
 the offscreen path into the window's framebuffer and looping the animation at wall-clock speed.
 
 The window is created programmatically (never through moderngl-window's own argument parser).
@@ -52,7 +52,7 @@ class Animation:
     times: np.ndarray  # (N,) s, uniform from 0
     names: tuple[str, ...]  # environment labels, in key order
     frames: dict[str, FrameInstances]  # name → batched instances (N frames)
-    states: dict | None = None  # name → host.render.frames.Frames (the HUD's data)
+    states: dict | None = None  # name → myoarm.host.render.frames.Frames (HUD data)
     ghosted: dict[str, FrameInstances] | None = None  # with the commanded-pose ghost (a log)
     arm: object = None
 

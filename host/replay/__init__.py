@@ -1,4 +1,4 @@
-"""Offline replay (issue 6 §1 offline, §3): a log, an angle CSV or a .mot through the estimator."""
+"""Offline replay (docs/method.md §9): a log, an angle CSV or a .mot through the estimator."""
 
 from myoarm.host.replay.pipeline import (
     MAX_RATE_HZ,

@@ -1,20 +1,20 @@
-"""The offline pipeline (issue 6 §1 offline part, §3): measured angles → θ, θ̇, θ̈ → muscle states.
+"""The offline pipeline (docs/method.md §9, "Offline"): measured angles → θ, θ̇, θ̈ → muscle states.
 
 Sources (`load_source`), recognised by content first, then by name:
 
 - a myoarm log (JSON lines whose first bytes are ``{"format":"myoarm-log/1"``, any extension):
   the measured angles ``q`` (NaN where a servo did not answer) at the cycle times, and the
   commanded angles ``cmd_q`` (the ghost);
-- a ``.csv`` with the header ``t,q_<J1>,q_<J2>`` (host.recording.exchange.read_angles_csv:
+- a ``.csv`` with the header ``t,q_<J1>,q_<J2>`` (myoarm.host.recording.exchange.read_angles_csv:
   s and rad, joint names from the arm file, any rate, possibly uneven, empty/nan = missing);
-- an OpenSim ``.mot`` motion (host.recording.exchange.read_mot: time + coordinates, degrees
+- an OpenSim ``.mot`` motion (myoarm.host.recording.exchange.read_mot: time + coordinates, degrees
   unless ``inDegrees=no``).
 
 Anything else is one InputError naming the file and what was expected.
 
-`offline_motion` (the offline filter of issue 6 §1):
+`offline_motion` (the offline filter):
 
-1. uniform resample (host.recording.filters.resample_uniform) at the source's median sample
+1. uniform resample (myoarm.host.recording.filters.resample_uniform) at the source's median sample
    rate, 1 / median(Δt) over all its samples, capped at MAX_RATE_HZ (1 kHz): a 200 Hz log stays
    at ≈ 200 Hz, an uneven CSV or .mot is put on the grid of its typical interval, a faster one
    is brought down to 1 kHz. The grid starts at the first sample.
@@ -22,13 +22,13 @@ Anything else is one InputError naming the file and what was expected.
    max(MAX_GAP_S = 50 ms, GAP_FACTOR = 2.5 × the median interval) is bridged by the straight
    line between its ends; a longer gap stays NaN (the second term only matters for sources
    slower than 50 Hz, whose every interval would otherwise be a gap).
-3. zero-phase Savitzky–Golay smoothing (host.recording.filters.smooth_offline: polyorder 3,
-   θ, θ̇, θ̈ as derivatives 0, 1, 2 of the same local cubic) per contiguous finite run. The
+3. zero-phase Savitzky–Golay smoothing (myoarm.host.recording.filters.smooth_offline: polyorder
+   3, θ, θ̇, θ̈ as derivatives 0, 1, 2 of the same local cubic) per contiguous finite run. The
    window is chosen from the rate so that it always spans about WINDOW_S = 80 ms:
    round(0.080 s × rate) made odd, at least 5 samples — 17 samples at 200 Hz, 81 at 1 kHz,
    5 at ≤ 62 Hz. Runs shorter than 5 samples stay NaN.
 
-`estimate_with_gaps` then runs the estimator (host.muscles.estimator.estimate) on every
+`estimate_with_gaps` then runs the estimator (myoarm.host.muscles.estimator.estimate) on every
 contiguous stretch of the grid where all joints have θ, θ̇, θ̈ (each stretch starts afresh, so
 the fiber velocity of eq. 18 never spans a gap). Grid samples without a complete measurement
 keep the per-joint θ, θ̇, θ̈ they have and NaN in every other state (torque, activation, lengths,
@@ -75,7 +75,7 @@ class Source:
     """Measured angles from a file: t (N,) s strictly increasing, q (N, dof) rad (NaN where
     missing), cmd_q (N, dof) rad the commanded angles of a log (None otherwise), kind one of
     SOURCE_KINDS, environment the log's metadata.environment.name (None when absent),
-    log the host.recording.reader.Log for a log source."""
+    log the myoarm.host.recording.reader.Log for a log source."""
 
     path: Path
     kind: str
@@ -191,7 +191,7 @@ def _log_source(path: Path, arm) -> Source:
 
 
 def as_source(obj, arm=None) -> Source:
-    """A Source from a Source or a host.recording.reader.Log, checked: increasing time, at
+    """A Source from a Source or a myoarm.host.recording.reader.Log, checked: increasing time, at
     least 2 samples, every joint measured at least once, and (when `arm` is given) the arm's
     moving joints in its order."""
     if isinstance(obj, Source):
