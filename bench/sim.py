@@ -9,10 +9,10 @@
   24 + 16 + 2 × 21 = 82 bytes × 10 bits → 1.22 kHz at 1 Mbps, 4.88 kHz at 4 Mbps.
 Targets: real-time factor ≥ 1.0; loop ≥ 0.8 of the wire limit at 1 Mbps.
 
-The loop rate is 1 / the median cycle time; the mean over the run is reported beside it. This
-machine (a 2-vCPU VM) deschedules a running process for 10-140 ms several times a second, which
-no user-space code can avoid: the bench measures those stalls with a bare spin loop in the same
-run, so the mean can be read against them.
+The loop rate is 1 / the median cycle time; the mean over the run is reported beside it. A
+shared machine (a VM) deschedules a running process now and then, which no user-space code can
+avoid: the bench measures those stalls with a bare spin loop in the same run, so the mean can be
+read against them (docs/performance.md, "Why the median").
 """
 
 from __future__ import annotations

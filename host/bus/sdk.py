@@ -349,7 +349,7 @@ class SdkPort:
     def sync_write_packet(self, addr: int, size: int, values: dict[int, bytes]) -> bytes:
         """The SYNC_WRITE instruction packet of `values` (as sync_write sends it), byte-stuffed
         and with its CRC, for `send_packet`: the live loop builds each cycle's once, before
-        anything moves, instead of the SDK's per-call list work (≈ 60 µs a cycle here)."""
+        anything moves, instead of the SDK's per-call list work on every cycle."""
         param: list[int] = []
         for sid, data in values.items():
             if len(data) != size or not 0 <= sid <= MAX_ID:

@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 RETRY_WINDOW_S = 0.3  # setup and connect retry lost replies for at least this long
-TRIES = 3  # attempts of a call whose reply went missing (this VM stalls 10-140 ms at times)
+TRIES = 3  # attempts of a call whose reply went missing (a host stall can outlast a timeout)
 STATE_ADDR, STATE_SIZE = 126, 10  # Present Current/Load (2), Velocity (4), Position (4)
 LOAD_FRACTION_PER_UNIT = 0.001  # Present Load is in 0.1 % of stall torque (e-manual)
 HW_ERROR_BITS = {0: "input voltage", 2: "overheating", 3: "encoder", 4: "electrical shock",

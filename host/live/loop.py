@@ -50,8 +50,8 @@ class LiveOptions:
     rate_hz: float = 200.0
     hold_s: float = 1.0  # holding the final pose before the torque goes off
     # Bus Watchdog: the servos stop if the host falls silent this long. Not shorter: a busy
-    # machine (this VM) can freeze the host process for 100+ ms, and a tripped watchdog ends
-    # the run.
+    # machine can freeze the host process for 100+ ms (docs/performance.md), and a tripped
+    # watchdog ends the run.
     watchdog_ms: int = 300
     read_budget: float = 0.7  # fraction of a cycle the read (with retries) may take
 

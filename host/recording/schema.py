@@ -18,8 +18,9 @@ BUS_ERROR_KINDS = ("timeout", "corrupt", "status")
 PER_JOINT_FIELDS = ("cmd_q", "q", "qd", "cur", "missing")
 
 COLUMNS: dict[str, dict[str, Any]] = {
-    "t": {"unit": "s", "description": "host monotonic clock when the cycle's reading came "
-          "back, relative to the run start (metadata.start_monotonic)"},
+    "t": {"unit": "s", "description": "host monotonic clock when the sync read whose replies "
+          "were kept was sent (the cycle's start when nothing arrived), relative to the run "
+          "start (metadata.start_monotonic)"},
     "cycle": {"unit": "", "description": "cycle index k on the deadline grid start + k/rate "
               "(skips slots after an overrun)"},
     "phase": {"unit": "", "description": "start (soft start to the motion's first pose), "
