@@ -22,7 +22,7 @@ import pytest
 from PIL import Image
 
 from myoarm.host.cli.main import main
-from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_environment, load_motion
+from myoarm.host.config import DEFAULT_MOTION, load_arm, load_environment, load_motion
 from myoarm.host.dynamics.motion import cosine_motion
 from myoarm.host.errors import InputError
 from myoarm.host.io.estimate_csv import estimate_columns, read_estimate_csv
@@ -39,7 +39,7 @@ from myoarm.host.replay.pipeline import (
     replay,
 )
 
-ARM = load_arm(DEFAULT_ARM)
+ARM = load_arm("servo-arm")  # replay's default arm
 MOTION = load_motion(DEFAULT_MOTION, ARM)
 T0 = 0.2  # s: the motion starts here; held before, and after T0 + 1 s
 SPAN = 1.4  # s of data

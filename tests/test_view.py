@@ -83,7 +83,8 @@ def shots(display, tmp_path_factory):
     images = {}
     for t in (T_SHOT, 0.2):
         path = out / f"shot_{t}.png"
-        done = view("--env", "C", "--screenshot", path, "--size", f"{W}x{H}", "--time", t,
+        done = view("--arm", "miyabe1997", "--env", "C", "--screenshot", path, "--size",
+                    f"{W}x{H}", "--time", t,
                     env=_env(DISPLAY=display))
         assert done.returncode == 0, done.stderr
         assert done.stdout.strip() == str(path)

@@ -47,15 +47,22 @@ def flag_lines() -> list[str]:
     return describe_flags().splitlines()
 
 
-def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True) -> None:
-    """--arm, [--env], --motion, --rate, --force-velocity."""
-    parser.add_argument(
-        "--arm",
-        metavar="NAME|FILE",
-        default=None,
-        help="arm description: a built-in arm's name or a TOML file (default: miyabe1997, "
-        "the thesis arm; 'myoarm configs' lists the built-in files)",
-    )
+THESIS_ARM = "miyabe1997"  # the reproduction's arm (estimate, paper)
+SERVO_ARM = "servo-arm"  # the live arm: muscles fitted to it (live, demo, replay, view, render)
+ARM_HELP = {THESIS_ARM: "the thesis arm, with the thesis's literal muscles",
+            SERVO_ARM: "the thesis arm's skeleton with muscles fitted to it"}
+
+
+def arm_help(default: str) -> str:
+    """--arm's help with `default` (THESIS_ARM or SERVO_ARM) explained."""
+    return (f"arm description: a built-in arm's name or a TOML file (default: {default}, "
+            f"{ARM_HELP[default]}; 'myoarm configs' lists the built-in files)")
+
+
+def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True,
+                        arm: str = THESIS_ARM) -> None:
+    """--arm (default `arm`), [--env], --motion, --rate, --force-velocity."""
+    parser.add_argument("--arm", metavar="NAME|FILE", default=arm, help=arm_help(arm))
     if env:
         parser.add_argument(
             "--env",
@@ -99,10 +106,10 @@ class Inputs:
 
 def load_inputs(args: argparse.Namespace) -> Inputs:
     """Load --arm and --motion (ConfigError / OSError propagate) and check the sample count."""
-    from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+    from myoarm.host.config import DEFAULT_MOTION, load_arm, load_motion
     from myoarm.host.errors import InputError
 
-    arm = load_arm(args.arm if args.arm is not None else DEFAULT_ARM)
+    arm = load_arm(args.arm)
     motion = load_motion(args.motion if args.motion is not None else DEFAULT_MOTION, arm)
     n = math.floor(args.rate * motion.duration + 1e-9) + 1
     if n > MAX_SAMPLES:

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter
+from myoarm.host.cli.common import PROG, SERVO_ARM, HelpFormatter, arm_help
 from myoarm.host.io.argtypes import parse_size, positive_rate
 
 EXIT_INTERRUPTED = 130
@@ -59,9 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "ID 2 on J2, XM430-W350, 2048 = 0 rad)")
     parser.add_argument("--baud", metavar="B", type=int,
                         help="bit/s (default: the hardware file's, 1000000 for the emulator)")
-    parser.add_argument("--arm", metavar="NAME|FILE",
-                        help="arm: a built-in name or a TOML file (default: miyabe1997, the "
-                             "thesis arm)")
+    parser.add_argument("--arm", metavar="NAME|FILE", help=arm_help(SERVO_ARM))
     parser.add_argument("--env", metavar="A|B|C|FILE", default="B",
                         help="environment of the arm, for the torque check and the emulator's "
                              "physics (default: B, gravity)")

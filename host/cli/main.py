@@ -18,6 +18,7 @@ from myoarm.host.cli import (
     configs,
     demo,
     estimate,
+    fit_muscles,
     live,
     log,
     paper,
@@ -32,7 +33,7 @@ from myoarm.host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
 SUBCOMMANDS = (demo, estimate, paper, render, live, log, scan, setup_servos, sim, bench, view,
-               replay, configs)
+               replay, configs, fit_muscles)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from myoarm.host.cli.common import (
+    SERVO_ARM,
     HelpFormatter,
     add_model_arguments,
     check_output_dir,
@@ -95,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=HelpFormatter,
     )
-    add_model_arguments(parser, env=True)
+    add_model_arguments(parser, env=True, arm=SERVO_ARM)
     parser.add_argument("--log", metavar="LOG", type=Path, default=None,
                         help="a recorded run (myoarm-log/1) to replay instead of --motion")
     parser.add_argument("--out", metavar="DIR", type=Path, required=True,

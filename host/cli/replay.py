@@ -6,7 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, check_output_dir, check_output_file
+from myoarm.host.cli.common import (
+    PROG,
+    SERVO_ARM,
+    HelpFormatter,
+    arm_help,
+    check_output_dir,
+    check_output_file,
+)
 from myoarm.host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
 from myoarm.host.io.argtypes import parse_size
 
@@ -61,9 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("source", metavar="LOG", type=Path,
                         help="a myoarm log (JSONL), a t,q_<J>... CSV or an OpenSim .mot")
-    parser.add_argument("--arm", metavar="NAME|FILE", default=None,
-                        help="arm: a built-in name or a TOML file (default: miyabe1997, the "
-                        "thesis arm)")
+    parser.add_argument("--arm", metavar="NAME|FILE", default=SERVO_ARM, help=arm_help(SERVO_ARM))
     parser.add_argument("--env", metavar="A|B|C|FILE", default=None,
                         help="environment: A no gravity/no load, B gravity (-z, 9.8 m/s^2), C "
                         "gravity and a 1 kg load at the tip, or an environment TOML file "
@@ -135,11 +140,11 @@ def _check_arguments(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
+    from myoarm.host.config import load_arm, load_environment
     from myoarm.host.replay.pipeline import load_source, replay
 
     _check_arguments(args)
-    arm = load_arm(args.arm if args.arm is not None else DEFAULT_ARM)
+    arm = load_arm(args.arm)
     source = load_source(args.source, arm)
     spec = args.env if args.env is not None else default_env(source)
     env = load_environment(spec)

@@ -7,7 +7,13 @@ import os
 import sys
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, add_model_arguments, check_output_file
+from myoarm.host.cli.common import (
+    PROG,
+    SERVO_ARM,
+    HelpFormatter,
+    add_model_arguments,
+    check_output_file,
+)
 from myoarm.host.io.argtypes import parse_size
 
 EPILOG = """\
@@ -48,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=HelpFormatter,
     )
-    add_model_arguments(parser, env=True)
+    add_model_arguments(parser, env=True, arm=SERVO_ARM)
     parser.add_argument("--log", metavar="LOG", type=Path, default=None,
                         help="a recorded run (myoarm-log/1) to replay instead of --motion, "
                         "with the commanded pose as a ghost (G toggles it)")

@@ -13,7 +13,7 @@ from typing import TextIO
 from myoarm.firmware_profiles import load_profile
 from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.servos import ArmServos
-from myoarm.host.config import DEFAULT_ARM, builtin_file, load_arm, load_environment, load_motion
+from myoarm.host.config import builtin_file, load_arm, load_environment, load_motion
 from myoarm.host.config.hardware import Hardware, load_hardware, sim_hardware
 from myoarm.host.errors import InputError
 from myoarm.host.live.feasibility import require_feasible
@@ -28,6 +28,7 @@ from myoarm.host.recording.metadata import (
 )
 
 DEFAULT_LIVE_MOTION = builtin_file("motion", "servo-demo")
+DEFAULT_LIVE_ARM = builtin_file("arm", "servo-arm")  # muscles fitted to the servo arm
 MAX_WIRE_FRACTION = 0.8  # a cycle may fill at most this much of the wire's time
 
 
@@ -126,7 +127,7 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
     loop.run_live."""
     if Path(request.log).exists():  # before the emulator writes its truth file beside it
         raise InputError(f"{request.log}: a log is already there (not overwriting it)")
-    arm = load_arm(request.arm or DEFAULT_ARM)
+    arm = load_arm(request.arm or DEFAULT_LIVE_ARM)
     env = load_environment(request.env)
     motion = load_motion(request.motion or DEFAULT_LIVE_MOTION, arm)
     if request.duration_s is not None:  # the same motion, stretched or squeezed to S seconds
@@ -153,7 +154,7 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
         truth = truth_path(request.log)
         truth.parent.mkdir(parents=True, exist_ok=True)  # every check before this has passed
         extra += ("--truth", str(truth.resolve()))
-    sim_args = _sim_serve_args(hardware, request.env, request.arm, extra)
+    sim_args = _sim_serve_args(hardware, request.env, str(arm.source), extra)
     with open_bus(url, baud, backend_args=sim_args) as bus:
         servos = ArmServos(bus, hardware)
         report = servos.connect()

@@ -99,11 +99,11 @@ def _warm_up(surface, scene, args) -> None:
     """Two frames of the default arm before "ready": the estimator's compiled kernels load and
     llvmpipe compiles its shaders at the first draw (≈ 0.1–0.5 s) — not on the run's first
     samples."""
-    from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
+    from myoarm.host.config import builtin_file, load_arm, load_environment
     from myoarm.host.live.live_estimate import LiveEstimate
     from myoarm.host.render.live_view import LiveView
 
-    arm = load_arm(DEFAULT_ARM)
+    arm = load_arm(builtin_file("arm", "servo-arm"))
     estimate = LiveEstimate(arm, {"B": load_environment("B")}, 200.0, np.full(arm.dof, np.nan))
     mid = 0.5 * (np.asarray(arm.lower) + np.asarray(arm.upper))
     for k in range(3):

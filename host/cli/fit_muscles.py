@@ -1,0 +1,191 @@
+"""`myoarm fit-muscles`: muscle parameters fitted to an arm's geometry (docs/method.md §13)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import math
+import textwrap
+from pathlib import Path
+
+from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file
+from myoarm.host.muscles.fitting import DEFAULT_PASSIVE_MAX, DEFAULT_WINDOW
+
+AUTO_RESERVE = 2.0  # --strength auto: the weakest pose holds twice the worst static need
+
+DESCRIPTION = """\
+Choose each muscle's optimal fiber length and tendon slack length for the arm's geometry, so
+that over its joint's whole range the fiber (passive state, a = 0) stays inside --window
+(normalised length l/l0) and its passive force stays at or below --passive-max·F0. The
+attachments, wrap radii, pennation and F0 stay as they are (F0 unless --strength). Method:
+the normalised operating range is mapped onto the muscle's excursion (after Modenese et al.
+2016), with the range balanced on the force–length curve: docs/method.md §13.
+
+The output is an arm file like the input — same tables, keys and comments — with the fitted
+values on every muscle and a header saying how, when and from what it was made. A muscle whose
+path changes more over its joint's range than fibers inside the window can follow is refused
+with one line naming it and what would help.
+"""
+
+
+def _window(text: str) -> tuple[float, float]:
+    parts = text.split(":")
+    try:
+        lo, hi = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LOW:HIGH (normalised fiber lengths, e.g. "
+                                         f"0.6:1.4), got {text!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < 1.0 < hi):
+        raise argparse.ArgumentTypeError(f"expected 0 < LOW < 1 < HIGH, got {text!r}")
+    return lo, hi
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction of F0, got {text!r}") from None
+    if not (math.isfinite(value) and 0.0 < value <= 1.0):
+        raise argparse.ArgumentTypeError(f"expected a fraction of F0 in (0, 1], got {text!r}")
+    return value
+
+
+def _strength(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a torque in N·m or 'auto', got {text!r}") \
+            from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a torque in N·m > 0, got {text!r}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "fit-muscles", help="fit muscle fiber and tendon lengths to an arm's geometry",
+        description=DESCRIPTION, formatter_class=HelpFormatter,
+        epilog=f"example: {PROG} fit-muscles --arm miyabe1997 --out my-arm.toml "
+               "--window 0.6:1.4 --passive-max 0.1")
+    parser.add_argument("--arm", metavar="NAME|FILE", required=True,
+                        help="the arm to fit: a built-in name or a TOML file")
+    parser.add_argument("--out", metavar="FILE", type=Path, required=True,
+                        help="the fitted arm file to write (not the input; an existing file "
+                             "only with --force)")
+    lo, hi = DEFAULT_WINDOW
+    parser.add_argument("--window", metavar="LOW:HIGH", type=_window, default=DEFAULT_WINDOW,
+                        help=f"normalised fiber lengths l/l0 the fiber must stay within over "
+                             f"the joint range (default: {lo:g}:{hi:g})")
+    parser.add_argument("--passive-max", metavar="F", type=_fraction,
+                        default=DEFAULT_PASSIVE_MAX,
+                        help="largest passive fiber force over the range, as a fraction of F0 "
+                             f"(default: {DEFAULT_PASSIVE_MAX:g}; 0.1 puts the top of the "
+                             "range at l/l0 = 1.158)")
+    parser.add_argument("--strength", metavar="N·m|auto", type=_strength, default=None,
+                        help="scale F0 so that each muscle's weakest isometric torque over its "
+                             "joint's range (F0 · moment arm · force–length factor, a = 1) is "
+                             "this many N·m; 'auto': twice the largest torque its joint needs to "
+                             "hold still anywhere in the ranges in --env (default: keep F0)")
+    parser.add_argument("--env", metavar="A|B|C|FILE", default="C",
+                        help="environment whose holding torques --strength auto covers "
+                             "(default: C, gravity and 1 kg at the tip)")
+    parser.add_argument("--name", metavar="NAME",
+                        help="the fitted arm's name (default: the input's name + '-fitted')")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
+    parser.add_argument("--plot", metavar="FILE.png", type=Path,
+                        help="also plot each muscle's normalised fiber length and passive force "
+                             "over its joint's range, before and after")
+    parser.set_defaults(func=run)
+
+
+def _strengths(arm, args) -> dict[str, float] | None:
+    if args.strength is None:
+        return None
+    if args.strength != "auto":
+        return {name: float(args.strength) for name in arm.joint_names}
+    from myoarm.host.config import load_environment
+    from myoarm.host.dynamics.statics import holding_torques
+
+    need = holding_torques(arm, load_environment(args.env))
+    return {name: AUTO_RESERVE * float(t) for name, t in zip(arm.joint_names, need, strict=True)}
+
+
+def _header(arm, source_text: str, args, strengths) -> list[str]:
+    from myoarm.host.config.arm_writer import HEADER_MARK, source_digest
+    from myoarm.host.recording.log import software_version
+
+    lo, hi = args.window
+    version = software_version()["myoarm"] or "unknown"
+    today = dt.datetime.now(dt.UTC).date().isoformat()
+    if strengths is None:
+        f0 = "F0 kept."
+    else:
+        given = "auto: " if args.strength == "auto" else ""
+        f0 = ("F0 scaled so each muscle's weakest isometric torque over its range is "
+              + ", ".join(f"{j} {t:.3g} N·m" for j, t in strengths.items())
+              + f" ({given}{'twice the holding torque in ' + args.env if given else 'given'}).")
+    command = (f"{PROG} fit-muscles --window {lo:g}:{hi:g} --passive-max {args.passive_max:g}"
+               + (f" --strength {args.strength}" if args.strength is not None else "")
+               + (f" --env {args.env}" if args.strength == "auto" else "")
+               + (f" --name {args.name}" if args.name else ""))
+    text = (f"{HEADER_MARK[2:]} (myoarm {version}) on {today} from the arm {arm.name!r} "
+            f"(source sha256 {source_digest(source_text)}): each muscle's optimal fiber length "
+            "and tendon slack length are chosen so that over its joint's range the passive "
+            f"fiber stays in l/l0 ∈ [{lo:g}, {hi:g}] with a passive force ≤ "
+            f"{args.passive_max:g} F0 (docs/method.md §13). {f0}")
+    return [*textwrap.wrap(text, 96, break_on_hyphens=False), f"Made with: {command}"]
+
+
+def run(args: argparse.Namespace) -> int:
+    from myoarm.host.config import load_arm, resolve
+    from myoarm.host.config.arm_writer import fitted_arm_text
+    from myoarm.host.errors import InputError
+    from myoarm.host.io.atomic import atomic_write
+    from myoarm.host.muscles.fitting import fit_arm
+
+    source = resolve("arm", args.arm)
+    arm = load_arm(source)
+    check_output_file(args.out)
+    if args.out.exists() and source.exists() and args.out.resolve() == source.resolve():
+        raise InputError(f"--out {args.out}: that is the input arm file (not overwriting it)")
+    if args.out.exists() and not args.force:
+        raise FileExistsError(17, "already exists (not overwriting it; --force replaces it)",
+                              str(args.out))
+    strengths = _strengths(arm, args)
+    fitted = fit_arm(arm, args.window, args.passive_max, strengths)
+    source_text = source.read_text(encoding="utf-8")
+    name = args.name or f"{arm.name}-fitted"
+    text = fitted_arm_text(source_text, fitted, name=name,
+                           description=f"{arm.description} Muscles fitted by myoarm "
+                                       "fit-muscles.".strip(),
+                           header=_header(arm, source_text, args, strengths))
+    result = load_arm(args.out, text=text)  # the output is a valid arm file, or nothing is
+    with atomic_write(args.out) as fh:
+        fh.write(text)
+    if args.plot is not None:
+        from myoarm.host.io.fit_plot import plot_fit
+
+        plot_fit(arm, result, args.plot, args.window, args.passive_max)
+    _print_table(arm, result, fitted)
+    print(f"wrote {args.out} (arm {name!r}); use it with --arm {args.out}")
+    return 0
+
+
+def _print_table(before, after, fitted) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="fitted muscles", title_justify="left")
+    for column in ("muscle", "l0 fiber (cm)", "l0 tendon (cm)", "F0 (N)", "l/l0 over range",
+                   "passive ≤ (F0)", "weakest torque (N·m)"):
+        table.add_column(column, justify="left" if column == "muscle" else "right")
+    for old, new, f in zip(before.muscles, after.muscles, fitted, strict=True):
+        cm = (100 * old.optimal_fiber_length, 100 * new.optimal_fiber_length,
+              100 * old.tendon_slack_length, 100 * new.tendon_slack_length)
+        table.add_row(new.name, f"{cm[0]:.2f} → {cm[1]:.2f}", f"{cm[2]:.2f} → {cm[3]:.2f}",
+                      f"{new.max_isometric_force:.0f}",
+                      f"{f.fiber_range[0]:.3f}…{f.fiber_range[1]:.3f}", f"{f.passive_max:.3f}",
+                      f"{f.strength:.2f}")
+    Console(soft_wrap=False, width=120).print(table)
