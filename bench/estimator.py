@@ -5,10 +5,15 @@
 - batch ID:   inverse_dynamics() alone over the same samples;
 - Pinocchio:  pin.rnea called once per sample in a Python loop over the same samples, on the
               equivalent model (bench/pinocchio_model.py); its torques are checked against ours;
-- stream:     StreamingEstimator.step() per sample over M samples, median and p99 latency.
+- stream:     StreamingEstimator.step() per sample over M samples, median and p99 latency;
+- static-opt: estimate() with the static-optimisation estimator over the same samples (one
+              muscle pulls each way at every joint here: it must give the thesis estimator's
+              activations), and on the same arm with a second J1 extensor, where the two
+              extensors share the torque (an M1 with other attachment heights).
 
 Batch figures are the best of a few repetitions after one warm-up call (JIT compile excluded).
-Targets: batch ≥ 1e6 samples/s, batch ID ≥ 5× Pinocchio, stream median ≤ 50 µs.
+Targets: batch ≥ 1e6 samples/s, batch ID ≥ 5× Pinocchio, stream median ≤ 50 µs, static-opt
+batch ≥ 2e5 samples/s.
 """
 
 from __future__ import annotations
@@ -30,13 +35,15 @@ DESCRIPTION = (
 EPILOG = """\
 JSON keys (last line of stdout): batch_samples_per_s, batch_id_samples_per_s,
 pinocchio_samples_per_s (null with pinocchio_reason when Pinocchio is not importable),
-pinocchio_max_abs_diff_nm, id_vs_pinocchio, stream_us_median, stream_us_p99, targets,
-pass (one boolean per target, null when it could not be measured), all_pass."""
+pinocchio_max_abs_diff_nm, id_vs_pinocchio, stream_us_median, stream_us_p99,
+static_opt_samples_per_s, static_opt_equals_thesis, static_opt_synergist_samples_per_s,
+targets, pass (one boolean per target, null when it could not be measured), all_pass."""
 
 TARGETS = {
     "batch_samples_per_s": 1e6,  # at least
     "id_vs_pinocchio": 5.0,  # at least
     "stream_us_median": 50.0,  # at most
+    "static_opt_samples_per_s": 2e5,  # at least
 }
 PINOCCHIO_TOLERANCE = 1e-9  # relative to max(1 N·m, max |τ|)
 WARMUP_SAMPLES = 1000
@@ -182,6 +189,7 @@ def measure(samples: int, stream_samples: int, repeats: int) -> dict[str, Any]:
     pin_rate = result["pinocchio_samples_per_s"]
     result["id_vs_pinocchio"] = result["batch_id_samples_per_s"] / pin_rate if pin_rate else None
     result.update(_stream(arm, env, motion, stream_samples))
+    result.update(_static_opt(arm, env, t, q, qd, qdd, repeats, w))
     result["targets"] = dict(TARGETS)
     passed = {
         "batch_samples_per_s": result["batch_samples_per_s"] >= TARGETS["batch_samples_per_s"],
@@ -189,11 +197,42 @@ def measure(samples: int, stream_samples: int, repeats: int) -> dict[str, Any]:
         if result["id_vs_pinocchio"] is None
         else result["id_vs_pinocchio"] >= TARGETS["id_vs_pinocchio"],
         "stream_us_median": result["stream_us_median"] <= TARGETS["stream_us_median"],
+        "static_opt_samples_per_s": result["static_opt_samples_per_s"]
+        >= TARGETS["static_opt_samples_per_s"],
     }
     result["pass"] = passed
     result["all_pass"] = all(v is True for v in passed.values())
     result["machine"] = _machine()
     return result
+
+
+def with_synergist(arm):
+    """`arm` with a second extensor on J1: M1 again, attached 6 cm up L0 and 5 cm along L1."""
+    import dataclasses
+
+    m1 = next(m for m in arm.muscles if m.name == "M1")
+    twin = dataclasses.replace(
+        m1, name="M1b", origin=dataclasses.replace(m1.origin, height=0.06),
+        insertion=dataclasses.replace(m1.insertion, height=0.05))
+    return dataclasses.replace(arm, muscles=(*arm.muscles, twin))
+
+
+def _static_opt(arm, env, t, q, qd, qdd, repeats: int, warmup: int) -> dict[str, Any]:
+    from myoarm.host.muscles.estimator import EstimatorOptions, estimate
+
+    so = EstimatorOptions(estimator="static-opt")
+    estimate(arm, env, t[:warmup], q[:warmup], qd[:warmup], qdd[:warmup], so)
+    seconds, states = _best_time(lambda: estimate(arm, env, t, q, qd, qdd, so), repeats)
+    thesis = estimate(arm, env, t, q, qd, qdd)
+    clean = (states.flags == 0) & (thesis.flags == 0)
+    same = bool(np.array_equal(states.activation[clean], thesis.activation[clean]))
+    twin = with_synergist(arm)
+    n = min(t.size, 100_000)  # the shared solve costs more per sample: fewer samples
+    estimate(twin, env, t[:warmup], q[:warmup], qd[:warmup], qdd[:warmup], so)
+    twin_s, _ = _best_time(lambda: estimate(twin, env, t[:n], q[:n], qd[:n], qdd[:n], so),
+                           min(repeats, 2))
+    return {"static_opt_samples_per_s": t.size / seconds, "static_opt_seconds": seconds,
+            "static_opt_equals_thesis": same, "static_opt_synergist_samples_per_s": n / twin_s}
 
 
 def _machine() -> dict[str, Any]:
@@ -235,6 +274,10 @@ def summary_table(r: dict[str, Any]) -> Any:
     table.add_row("stream: median per sample", f"{r['stream_us_median']:.1f} µs", "≤ 50 µs",
                   verdict("stream_us_median"))
     table.add_row("stream: p99 per sample", f"{r['stream_us_p99']:.1f} µs", "", "")
+    table.add_row("static-opt batch", _fmt_rate(r["static_opt_samples_per_s"]), "≥ 200,000 /s",
+                  verdict("static_opt_samples_per_s"))
+    table.add_row("static-opt, two J1 extensors sharing",
+                  _fmt_rate(r["static_opt_synergist_samples_per_s"]), "", "")
     return table
 
 
@@ -254,4 +297,6 @@ def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
             markup=False,
         )
     console.print(f"streaming = batch on the streamed samples: {r['stream_equals_batch']}")
+    console.print("static-opt = thesis where both are unflagged (one muscle pulls each way): "
+                  f"{r['static_opt_equals_thesis']}")
     return r

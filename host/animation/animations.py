@@ -7,20 +7,22 @@ import dataclasses
 
 import numpy as np
 
+from myoarm.host.muscles.estimator import EstimatorOptions
 from myoarm.host.render.geometry import build_instances
 from myoarm.host.render.window import Animation
 
+DEFAULT_OPTIONS = EstimatorOptions()
+
 
 def build_animation(arm, motion, environments: dict, rate: float = 1000.0,
-                    force_velocity: str = "hill") -> Animation:
+                    options: EstimatorOptions = DEFAULT_OPTIONS) -> Animation:
     """Estimate the motion in each environment (name → Environment) and build its instances."""
     from myoarm.host.animation.frames import frames_from_states
     from myoarm.host.dynamics.motion import cosine_motion, sample_times
-    from myoarm.host.muscles.estimator import EstimatorOptions, estimate
+    from myoarm.host.muscles.estimator import estimate
 
     t = sample_times(motion.duration, rate)
     q, qd, qdd = cosine_motion(motion, t)
-    options = EstimatorOptions(force_velocity=force_velocity)
     frames, states = {}, {}
     for name, env in environments.items():
         est = estimate(arm, env, t, q, qd, qdd, options=options)
@@ -30,18 +32,16 @@ def build_animation(arm, motion, environments: dict, rate: float = 1000.0,
 
 
 def build_log_animation(arm, log, environments: dict, rate: float = 200.0,
-                        force_velocity: str = "hill") -> Animation:
+                        options: EstimatorOptions = DEFAULT_OPTIONS) -> Animation:
     """A recorded log replayed in each environment at `rate` frames/s from 0 to its end, with
     the commanded-pose ghost (frames.frames_from_log: before the log starts and in its gaps
     the last measured pose, greyed)."""
     from myoarm.host.animation.frames import frames_from_log, log_span
-    from myoarm.host.muscles.estimator import EstimatorOptions
     from myoarm.host.render.frames import frame_instances
 
     _, last = log_span(log)
     n = int(np.floor(last * rate + 1e-9)) + 1
     t = np.arange(n) / rate
-    options = EstimatorOptions(force_velocity=force_velocity)
     frames, ghosted, states = {}, {}, {}
     for name, env in environments.items():
         fr = frames_from_log(arm, env, log, t, options=options)

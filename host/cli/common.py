@@ -92,7 +92,24 @@ def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True,
         choices=FORCE_VELOCITY_CHOICES,
         default="hill",
         help="force–velocity curve: 'hill' a normalised Hill curve (F_v(0) = 1, default) or "
-        "'thesis-eq8' the thesis's eq. 8 as printed (reproduces the print, see README)",
+        "'thesis-eq8' the thesis's eq. 8 as printed (reproduces the print, docs/method.md §5)",
+    )
+    add_estimator_argument(parser)
+
+
+ESTIMATOR_CHOICES = ("thesis", "static-opt")
+
+
+def add_estimator_argument(parser: argparse.ArgumentParser) -> None:
+    """--estimator thesis|static-opt."""
+    parser.add_argument(
+        "--estimator",
+        choices=ESTIMATOR_CHOICES,
+        default="thesis",
+        help="how the muscles of a joint share its torque: 'thesis' one agonist, the others "
+        "passive (docs/method.md §6, default) or 'static-opt' the least sum of squared "
+        "activations, synergists sharing (§14); the two agree where a joint has one muscle "
+        "pulling each way",
     )
 
 
@@ -101,7 +118,15 @@ class Inputs:
     arm: Any
     motion: Any
     rate: float
-    force_velocity: str
+    options: Any  # EstimatorOptions
+
+
+def estimator_options(args: argparse.Namespace) -> Any:
+    """The EstimatorOptions of --force-velocity and --estimator (defaults where absent)."""
+    from myoarm.host.muscles.estimator import EstimatorOptions
+
+    return EstimatorOptions(force_velocity=getattr(args, "force_velocity", "hill"),
+                            estimator=getattr(args, "estimator", "thesis"))
 
 
 def load_inputs(args: argparse.Namespace) -> Inputs:
@@ -117,18 +142,17 @@ def load_inputs(args: argparse.Namespace) -> Inputs:
             f"--rate {args.rate:g} Hz over {motion.duration:g} s gives {n} samples; "
             f"at most {MAX_SAMPLES} are allowed"
         )
-    return Inputs(arm=arm, motion=motion, rate=args.rate, force_velocity=args.force_velocity)
+    return Inputs(arm=arm, motion=motion, rate=args.rate, options=estimator_options(args))
 
 
 def run_estimator(inputs: Inputs, env: Any) -> Any:
     """Sample the motion, run the estimator, return its MuscleStates."""
     from myoarm.host.dynamics.motion import cosine_motion, sample_times
-    from myoarm.host.muscles.estimator import EstimatorOptions, estimate
+    from myoarm.host.muscles.estimator import estimate
 
     t = sample_times(inputs.motion.duration, inputs.rate)
     q, qd, qdd = cosine_motion(inputs.motion, t)
-    options = EstimatorOptions(force_velocity=inputs.force_velocity)
-    return estimate(inputs.arm, env, t, q, qd, qdd, options=options)
+    return estimate(inputs.arm, env, t, q, qd, qdd, options=inputs.options)
 
 
 def check_output_file(path: Path) -> None:

@@ -7,7 +7,13 @@ import sys
 import time
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, SERVO_ARM, HelpFormatter, arm_help
+from myoarm.host.cli.common import (
+    PROG,
+    SERVO_ARM,
+    HelpFormatter,
+    add_estimator_argument,
+    arm_help,
+)
 from myoarm.host.io.argtypes import parse_size, positive_rate
 
 EXIT_INTERRUPTED = 130
@@ -67,6 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="eq. 25 motion: a built-in name or a TOML file (default: "
                              "servo-demo, the thesis motion slowed to what an XM430-W350 can "
                              "follow)")
+    add_estimator_argument(parser)
     parser.add_argument("--rate", metavar="HZ", type=positive_rate, default=200.0,
                         help="cycles per second (default: 200; at most what the bus carries)")
     parser.add_argument("--duration", metavar="S", type=float,
@@ -105,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         sim=args.sim or (args.hardware is None and args.port is None),
         baud=args.baud, arm=args.arm, env=args.env, motion=args.motion, rate_hz=args.rate,
         duration_s=args.duration, log=Path(args.log) if args.log else default_log_path(),
+        estimator=args.estimator,
     )
     if args.no_view:
         outcome = run_session(request, out=sys.stdout)

@@ -125,7 +125,6 @@ def run(args: argparse.Namespace) -> int:
     from myoarm.host.cli.common import load_inputs
     from myoarm.host.config import load_environment
     from myoarm.host.errors import InputError
-    from myoarm.host.muscles.estimator import EstimatorOptions
     from myoarm.host.render.output import render_frames
 
     check_output_dir(args.out)
@@ -140,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--log and --motion are alternatives: give one")
     inputs = load_inputs(args)
     env = load_environment(args.env)
-    options = EstimatorOptions(force_velocity=args.force_velocity)
+    options = inputs.options
     start, stop, step = args.times
     if args.log is not None:
         from myoarm.host.recording.log import read_log

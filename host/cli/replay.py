@@ -10,9 +10,11 @@ from myoarm.host.cli.common import (
     PROG,
     SERVO_ARM,
     HelpFormatter,
+    add_estimator_argument,
     arm_help,
     check_output_dir,
     check_output_file,
+    estimator_options,
 )
 from myoarm.host.cli.render import MAX_FPS, frame_name, frame_times, parse_times
 from myoarm.host.io.argtypes import parse_size
@@ -93,6 +95,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="with --out: also write the frames as an H.264 MP4 (needs even "
                         "WxH; 1/STEP frames per second, at least 1, at most "
                         f"{MAX_FPS:g})")
+    add_estimator_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -148,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
     source = load_source(args.source, arm)
     spec = args.env if args.env is not None else default_env(source)
     env = load_environment(spec)
-    states, extras = replay(arm, env, source)
+    options = estimator_options(args)
+    states, extras = replay(arm, env, source, options=options)
     written = []
     if args.out is not None:
         written += render_replay(arm, states, extras, args.out, args.times, args.size,
@@ -161,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
     if source.log is not None:  # after the outputs that can fail (rendering needs OpenGL)
         written += write_torque_check(arm, env, source.log, args)
     if args.view:
-        return view_replay(arm, source, spec, args.size or DEFAULT_SIZE, states, args.sto)
+        return view_replay(arm, source, spec, args.size or DEFAULT_SIZE, states, args.sto,
+                           options)
     if args.sto is not None:
         written.append(_write_sto(args.sto, arm, states))
     for path in written:
@@ -236,7 +241,7 @@ def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,
                          env_name)
 
 
-def replay_animation(arm, source, spec: str):
+def replay_animation(arm, source, spec: str, options=None):
     """The window's Animation: the source replayed in A, B, C (and the --env file), 200 frames/s
     (myoarm.host.animation.animations.build_log_animation); no ghost unless the source is a log."""
     import dataclasses
@@ -245,20 +250,22 @@ def replay_animation(arm, source, spec: str):
     from myoarm.host.config import load_environments
 
     envs, _ = load_environments(spec)
-    animation = build_log_animation(arm, source, envs)
+    animation = build_log_animation(arm, source, envs, **({"options": options} if options
+                                                           else {}))
     if source.cmd_q is None:
         animation = dataclasses.replace(animation, ghosted=None)
     return animation
 
 
-def view_replay(arm, source, spec: str, size: tuple[int, int], states, sto: Path | None) -> int:
+def view_replay(arm, source, spec: str, size: tuple[int, int], states, sto: Path | None,
+                options=None) -> int:
     """--view: build the animation, open the window (exit 2 when impossible), write --sto,
     loop until the window closes."""
     import sys
 
     from myoarm.host.render.window import Viewer, WindowError, open_window
 
-    animation = replay_animation(arm, source, spec)
+    animation = replay_animation(arm, source, spec, options)
     try:
         window = open_window(size, title="myoarm replay", vsync=True)
     except WindowError as err:

@@ -93,14 +93,13 @@ def run(args: argparse.Namespace) -> int:
         duration = log_span(log)[1]
         if not 0.0 <= args.time <= duration:
             raise InputError(f"--time {args.time:g} s is outside the log, 0 … {duration:g} s")
-        animation = build_log_animation(inputs.arm, log, envs,
-                                        force_velocity=inputs.force_velocity)
+        animation = build_log_animation(inputs.arm, log, envs, options=inputs.options)
     else:
         duration = inputs.motion.duration
         if not 0.0 <= args.time <= duration:
             raise InputError(f"--time {args.time:g} s is outside the motion, 0 … {duration:g} s")
         animation = build_animation(inputs.arm, inputs.motion, envs, inputs.rate,
-                                    inputs.force_velocity)
+                                    options=inputs.options)
     try:
         window = open_window(args.size, title="myoarm", vsync=True)
     except WindowError as err:

@@ -45,6 +45,7 @@ class LiveRequest:
     duration_s: float | None = None
     log: Path = Path("out/live/live.jsonl")
     sim_args: tuple[str, ...] = ()  # extra `myoarm sim serve` options (tests: faults, seed)
+    estimator: str = "thesis"  # what the live view estimates with ("thesis", "static-opt")
 
 
 @dataclass

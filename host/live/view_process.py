@@ -50,6 +50,7 @@ def _parse(argv):
     p.add_argument("--stats", type=Path)
     p.add_argument("--screenshot", type=Path)
     p.add_argument("--max-fps", type=float, default=60.0)
+    p.add_argument("--estimator", choices=("thesis", "static-opt"), default="thesis")
     return p.parse_args(argv)
 
 
@@ -122,6 +123,7 @@ def _warm_up(surface, scene, args) -> None:
 
 def main(argv=None) -> int:
     from myoarm.host.live.live_estimate import LiveEstimate, torque_per_unit
+    from myoarm.host.muscles.estimator import EstimatorOptions
     from myoarm.host.recording.follower import LogFollower
 
     args = _parse(argv)
@@ -174,7 +176,7 @@ def main(argv=None) -> int:
         meta = follower.metadata
         arm, envs, own = _view_inputs(meta)
         estimate = LiveEstimate(arm, envs, float(meta.rate_hz or 200.0),
-                                torque_per_unit(meta))
+                                torque_per_unit(meta), EstimatorOptions(estimator=args.estimator))
         for record in pending:  # lines that came with the header
             estimate.feed(record)
         origin = float(meta.start_monotonic)

@@ -51,10 +51,12 @@ class ViewStats:
 def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (1280, 720),
                hud: bool = True, exit_at_end: bool = False, stats: Path | None = None,
                max_fps: float = 60.0, screenshot: Path | None = None,
+               estimator: str = "thesis",
                linger_s: float = 0.0) -> subprocess.Popen:
     """Start the view process on `log` (which must not exist yet) and wait for "ready"."""
     cmd = [sys.executable, "-m", "myoarm.host.live.view_process", str(log), "--target", target,
-           "--size", f"{size[0]}x{size[1]}", "--max-fps", f"{max_fps:g}"]
+           "--size", f"{size[0]}x{size[1]}", "--max-fps", f"{max_fps:g}",
+           "--estimator", estimator]
     cmd += [] if hud else ["--no-hud"]
     cmd += ["--exit-at-end", "--linger", f"{linger_s:g}"] if exit_at_end else []
     cmd += ["--stats", str(stats)] if stats is not None else []
@@ -107,7 +109,8 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
         stats_path = Path(tmp) / "view.json"
         proc = start_view(request.log, target=target, size=size, hud=hud,
                           exit_at_end=exit_at_end or target == "offscreen", stats=stats_path,
-                          max_fps=max_fps, screenshot=screenshot, linger_s=linger_s)
+                          max_fps=max_fps, screenshot=screenshot, linger_s=linger_s,
+                          estimator=request.estimator)
         stop = StopRequest()
         count = [0]
 

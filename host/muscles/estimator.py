@@ -28,14 +28,27 @@ from myoarm.host.muscles.paths import path_geometry
 
 ForceVelocity = Literal["hill", "thesis-eq8"]
 _FV_CODES = {"hill": FV_HILL, "thesis-eq8": FV_THESIS_EQ8}
+Method = Literal["thesis", "static-opt"]
+_METHOD_CODES = {"thesis": kernel.METHOD_THESIS, "static-opt": kernel.METHOD_STATIC_OPT}
 _RANGE_TOL = 1e-9  # rad: joint limits are inclusive up to rounding
 
 
 @dataclass(frozen=True)
 class EstimatorOptions:
-    """force_velocity: "hill" (default, docs/method.md §5) or "thesis-eq8" (the printed eq. 8)."""
+    """force_velocity: "hill" (default, docs/method.md §5) or "thesis-eq8" (the printed eq. 8);
+    estimator: "thesis" (one agonist per joint, §6) or "static-opt" (least Σ a², §14)."""
 
     force_velocity: ForceVelocity = "hill"
+    estimator: Method = "thesis"
+
+    @property
+    def method_code(self) -> int:
+        try:
+            return _METHOD_CODES[self.estimator]
+        except KeyError:
+            raise InputError(
+                f"estimator: expected one of {sorted(_METHOD_CODES)}, got {self.estimator!r}"
+            ) from None
 
     @property
     def fv_code(self) -> int:
@@ -156,15 +169,15 @@ def _states(t, q, qd, qdd, tau, out, flags) -> MuscleStates:
 def estimate(arm: Arm, env: Environment, t, q, qd, qdd,
              options: EstimatorOptions = EstimatorOptions()) -> MuscleStates:
     """Inverse dynamics and muscle states for samples t (N,), q/qd/qdd (N, dof)."""
-    fv = options.fv_code
+    fv, method = options.fv_code, options.method_code
     t, q, qd, qdd = check_samples(arm, t, q, qd, qdd)
     p = pack(arm, env)
     r = p.rnea
     tau, out, flags, agonist = _allocate(t.size, len(arm.muscles), arm.dof)
     kernel.batch_geometry(r.lengths, r.coms, r.masses, r.inertias, r.gravity_y, r.gravity_z,
-                          r.payload, p.mp, p.mjoint, p.fixed_angles, p.moving, q, qd, qdd,
-                          tau, out, flags, agonist)
-    kernel.batch_activation(p.mp, fv, t, out, flags, agonist)
+                          r.payload, p.mp, p.mjoint, p.fixed_angles, p.moving, t, q, qd, qdd,
+                          tau, out, flags, agonist, method, fv)
+    kernel.batch_activation(p.mp, fv, t, out, flags, agonist, method)
     return _states(t, q, qd, qdd, tau, out, flags)
 
 
@@ -176,8 +189,12 @@ class StreamingEstimator:
         self.arm = arm
         self.env = env
         self._fv = options.fv_code
+        self._method = options.method_code
         self._p = pack(arm, env)
         self._theta = self._p.fixed_angles.copy()
+        self._theta_before = self._p.fixed_angles.copy()
+        self._pullers = np.empty(len(arm.muscles), dtype=np.int64)
+        self._lm_scratch = np.empty(len(arm.muscles))
         self._thetad = np.zeros(len(arm.joints))
         self._thetadd = np.zeros(len(arm.joints))
         self._tau_full = np.empty(len(arm.joints))
@@ -221,8 +238,8 @@ class StreamingEstimator:
         tau, out, flags, agonist = _allocate(1, len(self.arm.muscles), self.arm.dof)
         kernel.stream_sample(
             r.lengths, r.coms, r.masses, r.inertias, r.gravity_y, r.gravity_z, r.payload,
-            p.mp, p.mjoint, p.moving, self._fv, dt, self._lm_before,
-            self._theta, self._thetad, self._thetadd, self._tau_full, q, qd, qdd,
-            tau, out, flags, agonist)
+            p.mp, p.mjoint, p.moving, self._fv, self._method, dt, self._lm_before,
+            self._theta_before, self._theta, self._thetad, self._thetadd, self._tau_full, q, qd,
+            qdd, tau, out, flags, agonist, self._pullers, self._lm_scratch)
         self._t_before = t
         return _states(np.array([t]), q[None], qd[None], qdd[None], tau, out, flags).row(0)

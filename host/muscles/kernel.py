@@ -27,21 +27,42 @@ from myoarm.host.dynamics.rnea import rnea_sample
 from myoarm.host.muscles.activation import solve_activation
 from myoarm.host.muscles.curves import fiber_velocity, tendon_length
 from myoarm.host.muscles.equilibrium import RUPTURE, SLACK, loaded_geometry, passive_equilibrium
+from myoarm.host.muscles.layout import (  # noqa: F401 - the kernels' layout, re-exported
+    ACT,
+    ALPHA,
+    ARM,
+    COS,
+    D_ORIGIN,
+    F0,
+    F_INFEASIBLE,
+    F_RUPTURE,
+    F_SATURATED,
+    F_SLACK,
+    FT,
+    H_INSERTION,
+    L0M,
+    L0T,
+    LM,
+    LM_NORM,
+    LMT,
+    LT,
+    N_FIELDS,
+    N_PARAMS,
+    R_INSERTION,
+    R_ORIGIN,
+    SIDE,
+    STRAIN,
+    V0,
+    VEL,
+    W,
+)
 from myoarm.host.muscles.paths import path_length_and_moment_arm
-
-# columns of the muscle parameter matrix
-SIDE, R_ORIGIN, D_ORIGIN, R_INSERTION, H_INSERTION, F0, L0M, L0T, W, V0 = range(10)
-N_PARAMS = 10
-
-# fields of the output array
-LMT, ARM, STRAIN, LM, COS, FT, VEL, ACT, LM_NORM, LT, ALPHA = range(11)
-N_FIELDS = 11
-
-# flag bits, as myoarm.host.muscles.flags.MuscleFlag
-F_SATURATED = 1
-F_INFEASIBLE = 2
-F_RUPTURE = 4
-F_SLACK = 8
+from myoarm.host.muscles.static_opt import (
+    METHOD_STATIC_OPT,
+    METHOD_THESIS,  # noqa: F401 - re-exported for the estimator
+    passive_fiber_length,
+    share,
+)
 
 # A residual torque below this (N·m) is balanced by the passive forces alone.
 RESIDUAL_TOL = 1e-12
@@ -50,8 +71,14 @@ _CHUNK = 4096  # samples per parallel work item: scratch arrays once per chunk
 
 
 @njit(cache=True)
-def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist):
-    """Stage 1 for sample n: fills out[n], flags[n], agonist[n] (tau: full-joint torques)."""
+def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist, method, fv_model,
+                   theta_before, dt, pullers, lm_before):
+    """Stage 1 for sample n: fills out[n], flags[n], agonist[n] (tau: full-joint torques).
+
+    method: METHOD_THESIS (one agonist per joint) or METHOD_STATIC_OPT (static_opt.py); the
+    latter's split among several pulling muscles assumes the fiber velocity of their passive
+    state since theta_before (full-joint angles of the sample dt before; dt = 0: none).
+    pullers (int) and lm_before (float), one per muscle, are scratch."""
     n_muscles = mp.shape[0]
     for k in range(n_muscles):
         p = mp[k]
@@ -92,11 +119,38 @@ def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist):
             continue  # passive forces alone balance the joint (step 2)
         best = -1
         best_arm = 0.0
+        count = 0
         for k in range(n_muscles):  # least force: the largest moment arm pulling the right way
             arm_k = out[n, k, ARM]
-            if mjoint[k] == j and arm_k * residual > 0.0 and abs(arm_k) > best_arm:
-                best = k
-                best_arm = abs(arm_k)
+            if mjoint[k] == j and arm_k * residual > 0.0:
+                if method == METHOD_STATIC_OPT:
+                    if flags[n, k] & F_SLACK:
+                        continue  # a slack tendon carries nothing, however active the fiber
+                    pullers[count] = k
+                    count += 1
+                if abs(arm_k) > best_arm:
+                    best = k
+                    best_arm = abs(arm_k)
+        if method == METHOD_STATIC_OPT and count != 1:
+            if count == 0:
+                best = -1  # nothing can pull that way: infeasible, all passive (below)
+            else:
+                others = 0.0  # the torque of the joint's other, passive muscles
+                for k in range(n_muscles):
+                    if mjoint[k] == j and not out[n, k, ARM] * residual > 0.0:
+                        others += out[n, k, ARM] * out[n, k, FT]
+                need = abs(tau[j] - others)
+                for i in range(count):
+                    k = pullers[i]
+                    lm_before[k] = (passive_fiber_length(mp[k], theta_before[mjoint[k]])
+                                    if dt > 0.0 else math.nan)
+                feasible = share(n, pullers, count, need, mp, out, fv_model, lm_before, dt)
+                for i in range(count):
+                    agonist[n, pullers[i]] = True
+                    flags[n, pullers[i]] = 0 if feasible else F_INFEASIBLE | F_SATURATED
+                continue
+        elif method == METHOD_STATIC_OPT:
+            best = pullers[0]
         if best < 0:
             for k in range(n_muscles):
                 if mjoint[k] == j:
@@ -121,11 +175,12 @@ def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist):
 
 
 @njit(cache=True)
-def activation_stage(n, mp, fv_model, dt, lm_before, out, flags, agonist):
+def activation_stage(n, mp, fv_model, dt, lm_before, out, flags, agonist, method):
     """Stage 2 for sample n: fiber velocity (eq. 18), activation (step 7), derived lengths.
 
     lm_before: the fiber lengths of the sample before (NaN where unknown or none), dt the time
-    since it (0 for the first sample).
+    since it (0 for the first sample). Static optimisation marks a torque its muscles cannot
+    make INFEASIBLE as well as SATURATED, with a = 1 on the muscles pulling (least violation).
     """
     for k in range(mp.shape[0]):
         p = mp[k]
@@ -139,13 +194,17 @@ def activation_stage(n, mp, fv_model, dt, lm_before, out, flags, agonist):
         o[LT] = tendon_length(o[STRAIN], p[L0T])  # eq. 14
         o[ALPHA] = math.acos(min(1.0, o[COS])) if not math.isnan(lm) else math.nan
         if agonist[n, k]:
-            if flags[n, k] & F_INFEASIBLE:
+            if flags[n, k] & F_SATURATED:
+                o[ACT] = 1.0  # static optimisation's least-violation answer
+            elif flags[n, k] & F_INFEASIBLE:
                 o[ACT] = math.nan  # no fiber state exists that makes this force
             else:
                 a, saturated = solve_activation(o[FT] / p[F0], o[LM_NORM], o[COS], v, fv_model)
                 o[ACT] = a
                 if saturated:
                     flags[n, k] |= F_SATURATED
+                    if method == METHOD_STATIC_OPT:
+                        flags[n, k] |= F_INFEASIBLE
         elif flags[n, k] & F_RUPTURE:
             o[ACT] = math.nan
         else:
@@ -162,27 +221,38 @@ def _fill(theta_row, thetad_row, thetadd_row, moving, q, qd, qdd):
 
 @njit(cache=True, parallel=True)
 def batch_geometry(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
-                   mp, mjoint, fixed_angles, moving, q, qd, qdd, tau, out, flags, agonist):
+                   mp, mjoint, fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist,
+                   method, fv_model):
     """Inverse dynamics and stage 1 over all samples; tau (N, dof) gets the moving joints'."""
     n_samples = q.shape[0]
     n_joints = fixed_angles.shape[0]
+    n_muscles = mp.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in prange(n_chunks):
         theta = fixed_angles.copy()
+        theta_before = fixed_angles.copy()
         thetad = np.zeros(n_joints)
         thetadd = np.zeros(n_joints)
         tau_full = np.empty(n_joints)
+        pullers = np.empty(n_muscles, dtype=np.int64)
+        lm_before = np.empty(n_muscles)
         for n in range(chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK)):
             _fill(theta, thetad, thetadd, moving, q[n], qd[n], qdd[n])
+            dt = 0.0
+            if n > 0:
+                dt = t[n] - t[n - 1]
+                for j in range(moving.shape[0]):
+                    theta_before[moving[j]] = q[n - 1, j]
             rnea_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
                         theta, thetad, thetadd, tau_full)
-            geometry_stage(n, mp, mjoint, theta, tau_full, out, flags, agonist)
+            geometry_stage(n, mp, mjoint, theta, tau_full, out, flags, agonist, method,
+                           fv_model, theta_before, dt, pullers, lm_before)
             for j in range(moving.shape[0]):
                 tau[n, j] = tau_full[moving[j]]
 
 
 @njit(cache=True, parallel=True)
-def batch_activation(mp, fv_model, t, out, flags, agonist):
+def batch_activation(mp, fv_model, t, out, flags, agonist, method):
     n_samples = t.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in prange(n_chunks):
@@ -194,20 +264,24 @@ def batch_activation(mp, fv_model, t, out, flags, agonist):
             else:
                 before[:] = out[n - 1, :, LM]
                 dt = t[n] - t[n - 1]
-            activation_stage(n, mp, fv_model, dt, before, out, flags, agonist)
+            activation_stage(n, mp, fv_model, dt, before, out, flags, agonist, method)
 
 
 @njit(cache=True)
 def stream_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
-                  mp, mjoint, moving, fv_model, dt, lm_before,
-                  theta, thetad, thetadd, tau_full, q, qd, qdd, tau, out, flags, agonist):
-    """Both stages for one sample (row 0 of tau, out, flags, agonist); updates lm_before."""
+                  mp, mjoint, moving, fv_model, method, dt, lm_before, theta_before,
+                  theta, thetad, thetadd, tau_full, q, qd, qdd, tau, out, flags, agonist,
+                  pullers, lm_scratch):
+    """Both stages for one sample (row 0 of tau, out, flags, agonist); updates lm_before (the
+    fiber lengths) and theta_before (the joint angles) for the next."""
     _fill(theta, thetad, thetadd, moving, q, qd, qdd)
     rnea_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
                 theta, thetad, thetadd, tau_full)
-    geometry_stage(0, mp, mjoint, theta, tau_full, out, flags, agonist)
-    activation_stage(0, mp, fv_model, dt, lm_before, out, flags, agonist)
+    geometry_stage(0, mp, mjoint, theta, tau_full, out, flags, agonist, method, fv_model,
+                   theta_before, dt, pullers, lm_scratch)
+    activation_stage(0, mp, fv_model, dt, lm_before, out, flags, agonist, method)
     for j in range(moving.shape[0]):
         tau[0, j] = tau_full[moving[j]]
+        theta_before[moving[j]] = q[j]
     for k in range(mp.shape[0]):
         lm_before[k] = out[0, k, LM]
