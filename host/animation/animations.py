@@ -26,7 +26,8 @@ def build_animation(arm, motion, environments: dict, rate: float = 1000.0,
     frames, states = {}, {}
     for name, env in environments.items():
         est = estimate(arm, env, t, q, qd, qdd, options=options)
-        frames[name] = build_instances(arm, est.q, est.fiber_length, est.activation)
+        frames[name] = build_instances(arm, est.q, est.fiber_length, est.activation,
+                                       flags=est.flags)
         states[name] = frames_from_states(est, t)
     return Animation(times=t, names=tuple(environments), frames=frames, states=states, arm=arm)
 

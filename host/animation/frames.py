@@ -23,6 +23,7 @@ import numpy as np
 
 from myoarm.host.errors import InputError
 from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
+from myoarm.host.muscles.flags import MuscleFlag
 from myoarm.host.render.frames import Frames
 
 DEFAULT_OPTIONS = EstimatorOptions()
@@ -46,7 +47,8 @@ def frames_from_states(states: MuscleStates, times, source: str = "computed") ->
     idx = nearest(states.t, times)
     return Frames(t=times, q=states.q[idx], fiber_length=states.fiber_length[idx],
                   activation=states.activation[idx], ghost_q=None,
-                  stale=np.zeros(times.size, dtype=bool), source=source, torque=states.tau[idx])
+                  stale=np.zeros(times.size, dtype=bool), source=source, torque=states.tau[idx],
+                  flags=states.flags[idx])
 
 
 def frames_from_motion(arm, env, motion, times, rate: float = 1000.0,
@@ -100,6 +102,18 @@ def _at(grid_t: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray
     return np.where(w == 0.0, lo, np.where(w == 1.0, hi, (1.0 - w) * lo + w * hi))
 
 
+def _flags_at(grid_t: np.ndarray, flags: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The flags of a frame between two grid samples: either sample's (a flag is never lost
+    to interpolation)."""
+    flags = np.asarray(flags, dtype=np.int64)
+    i = np.clip(np.searchsorted(grid_t, times, side="right"), 1, max(grid_t.size - 1, 1))
+    if grid_t.size == 1:
+        return np.repeat(flags[:1], times.size, axis=0)
+    w = (times - grid_t[i - 1]) / (grid_t[i] - grid_t[i - 1])
+    lo, hi = flags[i - 1], flags[i]
+    return np.where((w <= 0.0)[:, None], lo, np.where((w >= 1.0)[:, None], hi, lo | hi))
+
+
 def frames_from_replay(states: MuscleStates, extras, times) -> Frames:
     """Frames at `times` (s) from `host.replay.pipeline.replay`'s output (module docstring)."""
     times = np.asarray(times, dtype=float)
@@ -121,12 +135,13 @@ def frames_from_replay(states: MuscleStates, extras, times) -> Frames:
     lm = np.where(stale[:, None], np.nan, lm)
     act = np.where(stale[:, None], np.nan, act)
     tau = np.where(stale[:, None], np.nan, tau)
+    flags = np.where(stale[:, None], int(MuscleFlag.NO_DATA), _flags_at(tg, states.flags, times))
     ghost = None
     if src.cmd_q is not None:
         ghost = np.stack([np.interp(times, src.t, src.cmd_q[:, j])
                           for j in range(src.cmd_q.shape[1])], axis=-1)
     return Frames(t=times, q=q_out, fiber_length=lm, activation=act, ghost_q=ghost,
-                  stale=stale, source="replay", torque=tau)
+                  stale=stale, source="replay", torque=tau, flags=flags)
 
 
 def frames_from_log(arm, env, log, times,

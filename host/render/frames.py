@@ -20,7 +20,8 @@ STALE_MIX = 0.8  # … by this fraction
 class Frames:
     """F frames: t (F,) s, q (F, dof) rad, fiber_length / activation (F, m) (NaN = no state),
     ghost_q (F, dof) rad or None, stale (F,) bool (a log gap: last pose, greyed), source,
-    torque (F, dof) N·m from the estimate (NaN = none) or None."""
+    torque (F, dof) N·m from the estimate (NaN = none) or None, flags (F, m) the estimator's
+    MuscleFlag bits (drawn as marks, named on the HUD) or None."""
 
     t: np.ndarray
     q: np.ndarray
@@ -30,6 +31,7 @@ class Frames:
     stale: np.ndarray
     source: str
     torque: np.ndarray | None = None
+    flags: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -42,7 +44,8 @@ class Frames:
                         muscle_names=tuple(m.name for m in arm.muscles),
                         activation=np.asarray(self.activation[n], dtype=float),
                         joint_names=tuple(arm.joint_names),
-                        torque=None if self.torque is None else self.torque[n])
+                        torque=None if self.torque is None else self.torque[n],
+                        flags=None if self.flags is None else self.flags[n])
 
 
 def frame_instances(arm, frames: Frames):
@@ -50,7 +53,8 @@ def frame_instances(arm, frames: Frames):
     from myoarm.host.render.geometry import build_instances
     from myoarm.host.render.scene import BACKGROUND
 
-    inst = build_instances(arm, np.atleast_2d(frames.q), frames.fiber_length, frames.activation)
+    inst = build_instances(arm, np.atleast_2d(frames.q), frames.fiber_length, frames.activation,
+                           flags=frames.flags)
     if frames.stale.any():  # a log gap: the last measured pose, greyed as a whole
         grey = np.array([STALE_GREY, STALE_GREY, STALE_GREY, 1.0], dtype=np.float32)
         s = frames.stale[:, None, None]

@@ -27,6 +27,7 @@ import numpy as np
 
 from myoarm.host.dynamics.kinematics import joint_positions, link_angles
 from myoarm.host.model.arm import Arm
+from myoarm.host.muscles.flags import MuscleFlag
 from myoarm.host.muscles.shape import activation_colour, belly_radii
 
 ARC_POINTS = 9  # points on a wrapped muscle's arc round the joint
@@ -39,6 +40,30 @@ BONE_COLOUR = (0.80, 0.74, 0.60, 1.0)
 JOINT_COLOUR = (0.45, 0.47, 0.55, 1.0)
 TENDON_COLOUR = (0.92, 0.90, 0.82, 1.0)
 NO_STATE_COLOUR = (0.5, 0.5, 0.5, 1.0)  # a muscle without a state (activation NaN)
+# A belly's mark rides in its colour's alpha (the scene shader draws it, the frame stays opaque)
+MARK_NONE = 1.0
+MARK_SATURATED = 0.75  # diagonal hatch: a = 1 does not make the force (the torque is short)
+MARK_SLACK = 0.5  # cross-hatch: the path is shorter than the tendon, the muscle carries nothing
+_NO_SOLUTION = MuscleFlag.INFEASIBLE | MuscleFlag.TENDON_RUPTURE | MuscleFlag.NO_DATA
+
+
+def belly_colours(activation: np.ndarray, flags: np.ndarray | None) -> np.ndarray:
+    """RGBA per belly (..., m, 4): (1, 1 − a, 1 − a) with the flag's mark in alpha; grey where
+    there is no state (NaN activation) or no solution at the joint (infeasible, rupture, a gap),
+    except static optimisation's least-violation answer (saturated), which stays hatched red."""
+    colour = np.concatenate([activation_colour(activation),
+                             np.full(activation.shape + (1,), MARK_NONE)], axis=-1)
+    colour = np.where(np.isnan(colour), np.array(NO_STATE_COLOUR), colour)
+    if flags is None:
+        return colour
+    f = np.asarray(flags).astype(np.int64)
+    saturated = (f & MuscleFlag.SATURATED) != 0
+    none = ((f & _NO_SOLUTION) != 0) & ~saturated
+    slack = ((f & MuscleFlag.SLACK) != 0) & ~none
+    colour = np.where(none[..., None], np.array(NO_STATE_COLOUR), colour)
+    colour[..., 3] = np.where(saturated, MARK_SATURATED, np.where(slack, MARK_SLACK,
+                                                                  colour[..., 3]))
+    return colour
 
 
 @dataclass(frozen=True)
@@ -198,10 +223,10 @@ def _motion_bounds(arm: Arm, steps: int) -> np.ndarray:
 
 
 def build_instances(arm: Arm, q, fiber_length, activation,
-                    bounds: np.ndarray | None = None) -> FrameInstances:
+                    bounds: np.ndarray | None = None, flags=None) -> FrameInstances:
     """Instances at angles q (F, dof) or (dof,) with fiber lengths l^M (m) and activations
     (F, m) or (m,). NaN fiber length (no state) draws the rest shape (l0^M); NaN activation
-    draws the belly grey.
+    draws the belly grey; `flags` (MuscleFlag bits, like activation) mark bellies (belly_colours).
     """
     q = np.asarray(q, dtype=float)
     single = q.ndim == 1
@@ -244,8 +269,9 @@ def build_instances(arm: Arm, q, fiber_length, activation,
         segment_matrices(p_dist[..., :-1, :], p_dist[..., 1:, :], TENDON_RADIUS, TENDON_RADIUS),
     ], axis=-3).reshape(nf, -1, 4, 4)
 
-    colour = np.concatenate([activation_colour(act), np.ones((nf, nm, 1))], axis=-1)
-    colour = np.where(np.isnan(colour), np.array(NO_STATE_COLOUR), colour)
+    marks = None if flags is None else np.broadcast_to(
+        np.asarray(flags).reshape(-1, nm), (nf, nm))
+    colour = belly_colours(np.asarray(act, dtype=float), marks)
 
     cylinders = np.concatenate([bones, tendons], axis=1)
     cyl_colour = np.concatenate([

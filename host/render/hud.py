@@ -10,6 +10,7 @@ at the top, anchored MARGIN px from the top-left corner; the font size follows t
 from __future__ import annotations
 
 import functools
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,6 +78,8 @@ class HudState:
     joint_names: tuple[str, ...] = ()
     torque: np.ndarray | None = None  # (dof,) N·m
     notes: tuple[str, ...] = ()  # extra lines below (live: the torque cross-check, the lag)
+    flags: np.ndarray | None = None  # (m,) MuscleFlag bits: named beside the bars
+    legend: bool = True  # the key to the colours and marks, below the lines
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class HudLayout:
     bars: np.ndarray  # (m, 4) outline rectangles
     text: list[tuple[tuple[int, int], str]]  # ((x, y), text)
     size: tuple[int, int]  # (w, h) of the text image, anchored at (0, 0)
+    legend: tuple[int, int] | None = None  # where the legend image goes in the text image
 
 
 def font_size(height: int) -> int:
@@ -106,6 +110,16 @@ def _font(size: int):
         return ImageFont.load_default()
 
 
+# What a flagged muscle's value says: the word of every bit set, in this order.
+FLAG_WORDS = ((16, "no data"), (4, "rupture"), (8, "slack"), (1, "saturated"),
+              (2, "infeasible"))
+
+
+def flag_word(flags: int) -> str:
+    """The HUD's words for a muscle's MuscleFlag bits ("" for none), e.g. "slack, infeasible"."""
+    return ", ".join(word for bit, word in FLAG_WORDS if int(flags) & bit)
+
+
 def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
     """Where every bar and text line goes in an image of `image_size` (w, h)."""
     fs = font_size(image_size[1])
@@ -117,10 +131,18 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
     bar_x0 = int(x + name_w)
     bar_w = 6 * fs
     bars = []
-    for name, a in zip(state.muscle_names, np.asarray(state.activation, float), strict=True):
+    flags = (np.zeros(len(state.muscle_names), dtype=np.int64) if state.flags is None
+             else np.asarray(state.flags, dtype=np.int64))
+    width = 0
+    for name, a, f in zip(state.muscle_names, np.asarray(state.activation, float), flags,
+                          strict=True):
         text.append(((x, y), name))
         bars.append((bar_x0, y + 2, bar_x0 + bar_w, y + fs))
-        text.append(((bar_x0 + bar_w + fs // 2, y), "—" if not np.isfinite(a) else f"{a:.2f}"))
+        value = "—" if not np.isfinite(a) else f"{a:.2f}"
+        word = flag_word(f)
+        value = f"{value}  {word}" if word else value
+        text.append(((bar_x0 + bar_w + fs // 2, y), value))
+        width = max(width, int(bar_x0 + bar_w + fs // 2 + 0.6 * fs * len(value) + fs))
         y += line
     if state.torque is not None:
         for name, tau in zip(state.joint_names, np.asarray(state.torque, float), strict=True):
@@ -131,11 +153,17 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
     for note in state.notes:
         text.append(((x, y), note))
         y += line
-    width = int(bar_x0 + bar_w + 6 * fs)
-    for _, s in [text[0], *text[first_note:]]:
-        width = max(width, int(x + 0.6 * fs * len(s) + fs))
+    width = max(width, int(bar_x0 + bar_w + 6 * fs))
+    for _, line_text in [text[0], *text[first_note:]]:
+        width = max(width, int(x + 0.6 * fs * len(line_text) + fs))
+    legend = None
+    if state.legend:
+        legend = (x, y + line // 3)
+        lh, lw = legend_image(fs).shape[:2]
+        y = legend[1] + lh
+        width = max(width, x + lw + MARGIN)
     return HudLayout(font_size=fs, line=line, bars=np.array(bars, dtype=float).reshape(-1, 4),
-                     text=text, size=(width, y + MARGIN))
+                     text=text, size=(width, y + MARGIN), legend=legend)
 
 
 @functools.lru_cache(maxsize=1024)
@@ -153,12 +181,24 @@ def _glyph(ch: str, size: int) -> tuple[np.ndarray, float]:
     return out, float(font.getlength(ch))
 
 
+def _clusters(text: str) -> list[str]:
+    """Characters with the combining marks that follow them (θ̈ is θ + U+0308: drawn apart, the
+    mark would stand alone on a dotted circle)."""
+    out: list[str] = []
+    for ch in text:
+        if out and unicodedata.combining(ch):
+            out[-1] += ch
+        else:
+            out.append(ch)
+    return out
+
+
 @functools.lru_cache(maxsize=4096)
 def _line_image(text: str, size: int) -> np.ndarray:
     """One line of text as (h, w, 4) uint8 RGBA, composed from cached glyphs (no kerning): a
     live HUD changes a few numbers every frame, and drawing whole lines with PIL each frame
     costs too much of the frame."""
-    glyphs = [_glyph(ch, size) for ch in text]
+    glyphs = [_glyph(cluster, size) for cluster in _clusters(text)]
     xs = np.floor(np.concatenate([[0.0], np.cumsum([g[1] for g in glyphs])])).astype(int)
     height = glyphs[0][0].shape[0] if glyphs else 1
     width = max([int(x) + g[0].shape[1] for x, g in zip(xs, glyphs, strict=False)] + [1])
@@ -173,15 +213,62 @@ def _line_image(text: str, size: int) -> np.ndarray:
 
 def text_image(lay: HudLayout) -> np.ndarray:
     """(h, w, 4) uint8 RGBA: the HUD's text on transparent black (lines composed from the
-    per-line cache)."""
+    per-line cache), and the legend."""
     w, h = lay.size
     image = np.zeros((h, w, 4), dtype=np.uint8)
-    for (x, y), text in lay.text:
-        line = _line_image(text, lay.font_size)
-        lh, lw = min(line.shape[0], h - y), min(line.shape[1], w - x)
+    parts = [(pos, _line_image(text, lay.font_size)) for pos, text in lay.text]
+    if lay.legend is not None:
+        parts.append((lay.legend, legend_image(lay.font_size)))
+    for (x, y), part in parts:
+        lh, lw = min(part.shape[0], h - y), min(part.shape[1], w - x)
         if lh > 0 and lw > 0:
-            np.maximum(image[y:y + lh, x:x + lw], line[:lh, :lw], out=image[y:y + lh, x:x + lw])
+            np.maximum(image[y:y + lh, x:x + lw], part[:lh, :lw], out=image[y:y + lh, x:x + lw])
     return image
+
+
+LEGEND_ENTRIES = (("saturated", "a = 1 cannot make the force"), ("slack", "carries no force"),
+                  ("grey", "no solution or no data"))
+
+
+@functools.lru_cache(maxsize=8)
+def legend_image(size: int) -> np.ndarray:
+    """(h, w, 4) uint8 RGBA: the key to the bellies — a white → red bar for activation 0 → 1,
+    and a swatch of each mark (the scene shader's hatches, drawn alike)."""
+    from PIL import Image, ImageDraw
+
+    font = _font(size)
+    line = size + 4
+    sw = 2 * size  # swatch width
+    rows = 1 + len(LEGEND_ENTRIES)
+    width = int(sw * 3 + 0.62 * size * max(len(f"{a}: {b}") for a, b in LEGEND_ENTRIES))
+    image = Image.new("RGBA", (width, rows * line), (0, 0, 0, 0))
+    draw = ImageDraw.Draw(image)
+    bar = 3 * sw
+    for i in range(bar):  # activation 0 → 1: (1, 1 − a, 1 − a)
+        a = i / (bar - 1)
+        draw.line([(i, 2), (i, size)], fill=(255, round(255 * (1 - a)), round(255 * (1 - a)),
+                                             255))
+    draw.text((bar + size // 2, 0), "activation 0 → 1", fill=TEXT_COLOUR, font=font)
+    swatches = {"saturated": ((255, 0, 0), "up"), "slack": ((235, 235, 235), "cross"),
+                "grey": ((128, 128, 128), None)}
+    for r, (name, meaning) in enumerate(LEGEND_ENTRIES, start=1):
+        top = r * line
+        rgb, hatch = swatches[name]
+        tile = np.zeros((size - 1, sw, 4), dtype=np.uint8)
+        tile[..., :3], tile[..., 3] = rgb, 255
+        yy, xx = np.mgrid[0:size - 1, 0:sw]
+        up, down = (xx + yy) % 8, (xx - yy) % 8
+        if hatch == "up":
+            tile[up < 3, :3] = (tile[up < 3, :3] * 0.35).astype(np.uint8)
+        elif hatch == "cross":
+            mask = (up < 2) | (down < 2)
+            tile[mask, :3] = (tile[mask, :3] * 0.45).astype(np.uint8)
+        image.alpha_composite(Image.fromarray(tile), (0, top + 2))
+        label = meaning if name == "grey" else f"{name}: {meaning}"
+        draw.text((sw + size // 2, top), label, fill=TEXT_COLOUR, font=font)
+    out = np.asarray(image)
+    out.setflags(write=False)
+    return out
 
 
 def bar_quads(state: HudState, lay: HudLayout) -> np.ndarray:

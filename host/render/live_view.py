@@ -81,7 +81,8 @@ class LiveView:
             ghost_q=sample.cmd_q[None] if self.ghost and np.isfinite(sample.cmd_q).all()
             else None,
             stale=np.array([False]), source="live",
-            torque=None if s is None else s.tau[None])
+            torque=None if s is None else s.tau[None],
+            flags=None if s is None else s.flags[None])
         return frame_instances(self.arm, frames).frame(0), frames
 
     def hud_state(self, frames: Frames) -> HudState:

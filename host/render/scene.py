@@ -44,7 +44,13 @@ in vec4 v_colour;
 out vec4 f_colour;
 void main() {
     float diffuse = max(dot(normalize(v_normal), u_light), 0.0);
-    f_colour = vec4(v_colour.rgb * (u_ambient + (1.0 - u_ambient) * diffuse), v_colour.a);
+    vec3 rgb = v_colour.rgb * (u_ambient + (1.0 - u_ambient) * diffuse);
+    // a belly's mark (geometry.MARK_*) in alpha: 0.75 diagonal hatch, 0.5 cross-hatch
+    float up = mod(gl_FragCoord.x + gl_FragCoord.y, 8.0);
+    float down = mod(gl_FragCoord.x - gl_FragCoord.y + 1024.0, 8.0);
+    if (v_colour.a < 0.875 && v_colour.a >= 0.625 && up < 3.0) rgb *= 0.35;
+    if (v_colour.a < 0.625 && (up < 2.0 || down < 2.0)) rgb *= 0.45;
+    f_colour = vec4(rgb, 1.0);
 }
 """
 
