@@ -37,5 +37,6 @@ system-deps:
 		apt-get update -qq && apt-get install -y -qq $(SYSTEM_PACKAGES); \
 	fi
 
-clean:
+clean:  # also numba's on-disk caches: a caller's cache does not notice a callee's change
 	rm -rf out .pytest_cache
+	find host sim bench -name '*.nbi' -delete -o -name '*.nbc' -delete
