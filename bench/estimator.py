@@ -227,10 +227,12 @@ def _static_opt(arm, env, t, q, qd, qdd, repeats: int, warmup: int) -> dict[str,
     clean = (states.flags == 0) & (thesis.flags == 0)
     same = bool(np.array_equal(states.activation[clean], thesis.activation[clean]))
     twin = with_synergist(arm)
-    n = min(t.size, 100_000)  # the shared solve costs more per sample: fewer samples
-    estimate(twin, env, t[:warmup], q[:warmup], qd[:warmup], qdd[:warmup], so)
-    twin_s, _ = _best_time(lambda: estimate(twin, env, t[:n], q[:n], qd[:n], qdd[:n], so),
-                           min(repeats, 2))
+    # the shared solve costs more per sample: fewer samples, spread over the whole motion
+    pick = np.unique(np.linspace(0, t.size - 1, min(t.size, 100_000)).astype(np.int64))
+    n = pick.size
+    tt, qq, qqd, qqdd = t[pick], q[pick], qd[pick], qdd[pick]
+    estimate(twin, env, tt[:warmup], qq[:warmup], qqd[:warmup], qqdd[:warmup], so)
+    twin_s, _ = _best_time(lambda: estimate(twin, env, tt, qq, qqd, qqdd, so), min(repeats, 2))
     return {"static_opt_samples_per_s": t.size / seconds, "static_opt_seconds": seconds,
             "static_opt_equals_thesis": same, "static_opt_synergist_samples_per_s": n / twin_s}
 
