@@ -91,6 +91,26 @@ def _marginal(force, lo, hi, lmt, p, v, fv_model):
 
 
 @njit(cache=True)
+def _falsi_point(a, b, g_a, g_b):
+    """The next point of regula falsi in the bracket [a, b] (bisection when it falls out)."""
+    c = b - g_b * (b - a) / (g_b - g_a)
+    return c if a < c < b else 0.5 * (a + b)
+
+
+@njit(cache=True)
+def _illinois(a, b, g_a, g_b, c, g_c, side):
+    """The bracket after evaluating g(c) = g_c, Illinois style: the end kept twice in a row has
+    its value halved, so neither end stalls. Returns (a, b, g_a, g_b, side)."""
+    if g_c < 0.0:
+        if side == -1:
+            g_b *= 0.5
+        return c, b, g_c, g_b, -1
+    if side == 1:
+        g_a *= 0.5
+    return a, c, g_a, g_c, 1
+
+
+@njit(cache=True)
 def _force_at(mu, lo, hi, lmt, p, v, fv_model, scale):
     """The force in [lo, hi] whose marginal cost per unit torque (d(a²)/dF̃ / scale) is mu:
     a root of an increasing function, by the Illinois variant of regula falsi."""
@@ -103,22 +123,11 @@ def _force_at(mu, lo, hi, lmt, p, v, fv_model, scale):
         return lo
     side = 0
     for _ in range(_ITER):
-        c = b - g_b * (b - a) / (g_b - g_a)
-        if not a < c < b:
-            c = 0.5 * (a + b)
+        c = _falsi_point(a, b, g_a, g_b)
         g_c = _marginal(c, lo, hi, lmt, p, v, fv_model) / scale - mu
         if b - a <= _F_TOL * (hi - lo) or abs(g_c) <= _MU_TOL * mu:
             return c
-        if g_c < 0.0:
-            a, g_a = c, g_c
-            if side == -1:
-                g_b *= 0.5
-            side = -1
-        else:
-            b, g_b = c, g_c
-            if side == 1:
-                g_a *= 0.5
-            side = 1
+        a, b, g_a, g_b, side = _illinois(a, b, g_a, g_b, c, g_c, side)
     return 0.5 * (a + b)
 
 
@@ -184,24 +193,13 @@ def share(n, pullers, count, need, mp, out, fv_model, lm_before, dt):
         for _ in range(_ITER):
             if s_b - s_a <= 0.0 or b - a <= _MU_TOL * max(b, 1e-300):
                 break
-            c = b - s_b * (b - a) / (s_b - s_a)
-            if not a < c < b:
-                c = 0.5 * (a + b)
+            c = _falsi_point(a, b, s_a, s_b)
             s_c = _torque_at(c, count, pullers, lo, hi, vel, scale, mp, out, n, fv_model,
                              forces) - need
             if abs(s_c) <= _MU_TOL * need:  # the rest is balanced exactly below
                 a = b = c
                 break
-            if s_c < 0.0:
-                a, s_a = c, s_c
-                if side == -1:
-                    s_b *= 0.5
-                side = -1
-            else:
-                b, s_b = c, s_c
-                if side == 1:
-                    s_a *= 0.5
-                side = 1
+            a, b, s_a, s_b, side = _illinois(a, b, s_a, s_b, c, s_c, side)
         total = _torque_at(b, count, pullers, lo, hi, vel, scale, mp, out, n, fv_model, forces)
         # what the root finding leaves of the torque goes to the muscle with the most room
         best = 0
