@@ -23,7 +23,7 @@ from myoarm.host.muscles.flags import MuscleFlag
 THESIS_HEADER = (
     "t,q_J1,q_J2,qd_J1,qd_J2,qdd_J1,qdd_J2,tau_J1,tau_J2,"
     + ",".join(
-        f"a_M{k},lm_M{k},lt_M{k},ft_M{k},arm_M{k},flags_M{k}" for k in range(4)
+        f"a_M{k},lm_M{k},lt_M{k},ft_M{k},arm_M{k},lmt_M{k},flags_M{k}" for k in range(4)
     )
 )
 BENCH_KEYS = {

@@ -107,34 +107,42 @@ def test_mot_bad_input(tmp_path, text, match):
 
 
 def test_sto_header_and_columns_exact(tmp_path):
-    n, nm = 3, len(ARM.muscle_names)
+    n, nm, dof = 3, len(ARM.muscle_names), ARM.dof
     rng = np.random.default_rng(0)
     states = SimpleNamespace(
         t=np.array([0.0, 0.005, 0.01]),
+        q=rng.uniform(-1, 1, (n, dof)), qd=rng.uniform(-1, 1, (n, dof)),
         activation=rng.uniform(0, 1, (n, nm)),
         fiber_length=rng.uniform(0.05, 0.1, (n, nm)),
-        tendon_force=rng.uniform(0, 100, (n, nm)),
     )
-    p = write_sto(tmp_path / "s.sto", ARM, states)
+    states.activation[1, 2] = np.nan
+    p = write_sto(tmp_path / "s.sto", ARM, states, missing="nan")
     lines = p.read_text().splitlines()
-    cols = ["time"] + [f"M{i}/{f}" for i in range(nm)
-                       for f in ("activation", "fiber_length", "tendon_force")]
+    cols = (["time"] + [f"/jointset/J{j}/J{j}/{v}" for j in (1, 2) for v in ("value", "speed")]
+            + [f"/forceset/M{i}/{f}" for i in range(nm) for f in ("activation", "fiber_length")])
     assert sto_columns(ARM) == cols
-    assert lines[:6] == ["myoarm_muscle_states", "version=1", f"nRows={n}",
-                         f"nColumns={len(cols)}", "inDegrees=no", "endheader"]
-    assert lines[6].split("\t") == cols
-    data = np.array([[float(v) for v in ln.split("\t")] for ln in lines[7:]])
+    assert lines[:7] == ["myoarm_states", "version=1", f"nRows={n}",
+                         f"nColumns={len(cols)}", "inDegrees=no", "rowsLeftOut=0", "endheader"]
+    assert lines[7].split("\t") == cols
+    assert "NaN" in lines[9] and "nan" not in lines[9]  # what opensim.TimeSeriesTable reads
+    data = np.array([[float(v) for v in ln.split("\t")] for ln in lines[8:]])
     assert data.shape == (n, len(cols))
     assert np.array_equal(data[:, 0], states.t)
-    assert np.array_equal(data[:, 1::3], states.activation)
-    assert np.array_equal(data[:, 2::3], states.fiber_length)
-    assert np.array_equal(data[:, 3::3], states.tendon_force)
+    assert np.array_equal(data[:, 1:5:2], states.q) and np.array_equal(data[:, 2:5:2], states.qd)
+    assert np.array_equal(data[:, 5::2], states.activation, equal_nan=True)
+    assert np.array_equal(data[:, 6::2], states.fiber_length)
     assert not list(tmp_path.glob(".myoarm-tmp-*"))
+    # by default a row with a missing value is left out (opensim.Storage reads no NaN)
+    dropped = write_sto(tmp_path / "d.sto", ARM, states).read_text().splitlines()
+    assert "nRows=2" in dropped and "rowsLeftOut=1" in dropped
+    assert "NaN" not in "".join(dropped) and len(dropped) == 8 + 2
+    with pytest.raises(ValueError, match="missing"):
+        write_sto(tmp_path / "x.sto", ARM, states, missing="zero")
 
 
 def test_sto_rejects_wrong_shape(tmp_path):
-    states = SimpleNamespace(t=np.zeros(2), activation=np.zeros((2, 1)),
-                             fiber_length=np.zeros((2, 1)), tendon_force=np.zeros((2, 1)))
+    states = SimpleNamespace(t=np.zeros(2), q=np.zeros((2, 2)), qd=np.zeros((2, 2)),
+                             activation=np.zeros((2, 1)), fiber_length=np.zeros((2, 1)))
     with pytest.raises(ValueError, match="activation"):
         write_sto(tmp_path / "x.sto", ARM, states)
     assert not (tmp_path / "x.sto").exists()
@@ -145,10 +153,11 @@ def test_sto_from_estimate(tmp_path):
     motion = load_motion(DEFAULT_MOTION, ARM)
     t = np.linspace(0.0, motion.duration, 21)
     states = estimate(ARM, load_environment("B"), t, *cosine_motion(motion, t))
-    p = write_sto(tmp_path / "e.sto", ARM, states)
+    p = write_sto(tmp_path / "e.sto", ARM, states, missing="nan")
     lines = p.read_text().splitlines()
-    assert lines[2] == "nRows=21" and lines[3] == f"nColumns={1 + 3 * len(ARM.muscle_names)}"
-    data = np.array([[float(v) for v in ln.split("\t")] for ln in lines[7:]])
+    assert lines[2] == "nRows=21" and lines[3] == f"nColumns={5 + 2 * len(ARM.muscle_names)}"
+    data = np.array([[float(v) for v in ln.split("\t")] for ln in lines[8:]])
     assert np.array_equal(data[:, 0], t)
-    assert np.array_equal(data[:, 1::3], states.activation, equal_nan=True)
-    assert np.array_equal(data[:, 3::3], states.tendon_force, equal_nan=True)
+    assert np.array_equal(data[:, 1:5:2], states.q)
+    assert np.array_equal(data[:, 5::2], states.activation, equal_nan=True)
+    assert np.array_equal(data[:, 6::2], states.fiber_length, equal_nan=True)

@@ -57,7 +57,7 @@ def _fake_states(arm, n, rng):
     per_muscle = {
         f: rng.normal(size=(n, m))
         for f in ("activation", "fiber_length_norm", "tendon_length", "tendon_force",
-                  "moment_arm")
+                  "moment_arm", "musculotendon_length")
     }
     per_muscle["activation"][1, 0] = np.nan
     per_muscle["tendon_force"][0, 0] = 1e-300

@@ -225,21 +225,25 @@ def test_replay_csv_writes_the_estimate_columns(files, tmp_path, capsys):
 
 def test_replay_log_csv_and_sto_in_the_logs_environment(files, tmp_path, capsys):
     out, sto = tmp_path / "est.csv", tmp_path / "states.sto"
-    assert main(["replay", str(files["log"]), "--csv", str(out), "--sto", str(sto)]) == 0
+    assert main(["replay", str(files["log"]), "--csv", str(out), "--sto", str(sto),
+                 "--missing", "nan"]) == 0
     assert capsys.readouterr().out.split() == [str(out), str(sto)]
     cols = read_estimate_csv(out)
     check_against_exact(cols, [GAP_LOG], "C")  # the log's metadata names C: the default
     states, _ = replay(ARM, load_environment("C"), load_source(files["log"], ARM))
     np.testing.assert_array_equal(cols["tau_J1"], states.tau[:, 0])
-    # the .sto: header, then time and per muscle activation, fiber length, tendon force
+    # the .sto: header, then time, the coordinates and per muscle activation and fiber length
     lines = sto.read_text().splitlines()
     end = lines.index("endheader")
     assert f"nRows={t_rows(cols)}" in lines[:end] and "inDegrees=no" in lines[:end]
-    assert lines[end + 1].split("\t") == sto_columns(ARM)
+    labels = lines[end + 1].split("\t")
+    assert labels == sto_columns(ARM)
     data = np.array([[float(v) for v in line.split("\t")] for line in lines[end + 2:]])
     np.testing.assert_array_equal(data[:, 0], cols["t"])
-    np.testing.assert_array_equal(data[:, 1], cols["a_M0"])
-    np.testing.assert_array_equal(data[:, 3], states.tendon_force[:, 0])
+    np.testing.assert_array_equal(data[:, labels.index("/jointset/J1/J1/value")], cols["q_J1"])
+    np.testing.assert_array_equal(data[:, labels.index("/forceset/M0/activation")], cols["a_M0"])
+    np.testing.assert_array_equal(data[:, labels.index("/forceset/M0/fiber_length")],
+                                  states.fiber_length[:, 0])
 
 
 def t_rows(cols):
@@ -257,12 +261,18 @@ def test_default_environment_is_b_when_the_log_names_no_builtin(tmp_path, capsys
 
 def test_replay_mot_sto_alone(files, tmp_path, capsys):
     sto = tmp_path / "m.sto"
-    assert main(["replay", str(files["mot"]), "--sto", str(sto)]) == 0
+    assert main(["replay", str(files["mot"]), "--sto", str(sto), "--missing", "nan"]) == 0
     lines = sto.read_text().splitlines()
     end = lines.index("endheader")
     data = np.array([[float(v) for v in line.split("\t")] for line in lines[end + 2:]])
-    assert data.shape == (141, 1 + 3 * len(ARM.muscle_names))  # 100 Hz over 1.4 s
-    assert np.isfinite(data[:, 1]).mean() > 0.5
+    # 100 Hz over 1.4 s; time, value and speed per joint, activation and fiber length per muscle
+    assert data.shape == (141, 1 + 2 * ARM.dof + 2 * len(ARM.muscle_names))
+    assert np.isfinite(data[:, 5]).mean() > 0.5
+    dropped = tmp_path / "d.sto"
+    assert main(["replay", str(files["mot"]), "--sto", str(dropped)]) == 0
+    kept = dropped.read_text().splitlines()
+    left = int(next(x for x in kept if x.startswith("rowsLeftOut=")).split("=")[1])
+    assert len(kept) - kept.index("endheader") - 2 + left == 141
 
 
 # ------------------------------------------------------------------------------ rendering

@@ -30,6 +30,7 @@ thesis arm the joints are J1, J2 and the muscles M0…M3), SI units:
   ft_Mk                    tendon force, N
   arm_Mk                   signed moment arm, m: torque about the spanned joint's +x axis
                            per newton of tendon force
+  lmt_Mk                   musculotendon length l^MT (the muscle's path), m
   flags_Mk                 integer bitmask (0: a plain solution), the sum of:
 {flags}
 A value that does not exist (e.g. the fiber length of a slack muscle, or the activation

@@ -18,6 +18,7 @@ from myoarm.host.cli import (
     configs,
     demo,
     estimate,
+    export,
     fit_muscles,
     live,
     log,
@@ -33,7 +34,7 @@ from myoarm.host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
 SUBCOMMANDS = (demo, estimate, paper, render, live, log, scan, setup_servos, sim, bench, view,
-               replay, configs, fit_muscles)
+               replay, configs, fit_muscles, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -41,11 +41,21 @@ Offline pipeline (docs/method.md §9):
   4. the estimator on every stretch where all joints are measured; elsewhere the muscle
      and torque columns are nan and flags 16 (no data); smoothed angles up to 0.5 deg outside a
      joint's range are clipped onto it
-Outputs (one of --view, --out, --csv; --sto may be added to any, or given alone):
+Outputs (one of --view, --out, --csv; --mot and --sto may be added to any, or given alone):
   --csv FILE     the columns of 'myoarm estimate' (see 'myoarm estimate --help'), one row
                  per grid sample, SI units (s, rad, rad/s, rad/s^2, N.m, m, N)
-  --sto FILE     OpenSim storage: time, then per muscle <M>/activation, <M>/fiber_length
-                 (m), <M>/tendon_force (N); inDegrees=no
+  --mot FILE     OpenSim motion of the measured coordinates (the smoothed angles the
+                 estimate used), columns time and one per joint named after it, degrees
+  --sto FILE     OpenSim storage of the states, with the state paths of the model
+                 'myoarm export osim' writes: /jointset/<J>/<J>/value and /speed (rad,
+                 rad/s), /forceset/<M>/activation and /forceset/<M>/fiber_length (m);
+                 inDegrees=no. Open the model in OpenSim, then the .mot (or the .sto)
+                 to play the motion
+  --missing      what --mot and --sto do with a sample where a value does not exist (a
+                 gap, an infeasible muscle state): 'drop' leaves the row out, the header's
+                 rowsLeftOut counts them (default: opensim.Storage, the GUI's reader,
+                 stops at the first NaN, whatever its spelling); 'nan' writes NaN (read
+                 by opensim.TimeSeriesTable)
   --out DIR      PNG frames DIR/frame_<ms>.png (time in whole ms, zero-padded to 4 digits,
                  as 'myoarm render'); a frame in an unbridged gap shows the last measured
                  pose greyed; --video also writes an MP4
@@ -84,7 +94,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     mode.add_argument("--csv", metavar="FILE", type=Path, default=None,
                       help="write the estimate CSV (the 'myoarm estimate' columns)")
     parser.add_argument("--sto", metavar="FILE", type=Path, default=None,
-                        help="also write the estimated muscle states as an OpenSim .sto")
+                        help="also write the estimated states as an OpenSim .sto (the state "
+                        "paths of 'myoarm export osim')")
+    parser.add_argument("--mot", metavar="FILE", type=Path, default=None,
+                        help="also write the measured coordinates as an OpenSim .mot, degrees")
+    parser.add_argument("--missing", choices=("drop", "nan"), default="drop",
+                        help="--mot/--sto: leave a row with a missing value out (default) or "
+                        "write NaN")
     parser.add_argument("--times", metavar="START:STOP:STEP", type=parse_times, default=None,
                         help="with --out: frame times in s, STOP inclusive; START/STOP may be "
                         f"empty (default: 0:T:{DEFAULT_STEP:g}, T the input's last time)")
@@ -116,9 +132,10 @@ def env_label(spec: str) -> str:
 def _check_arguments(args: argparse.Namespace) -> None:
     from myoarm.host.errors import InputError
 
-    if not (args.view or args.out or args.csv or args.sto):
+    if not (args.view or args.out or args.csv or args.sto or args.mot):
         raise InputError("nothing to do: give one of --view, --out DIR or --csv FILE "
-                         "(--sto FILE may be added to any of them, or given alone)")
+                         "(--mot FILE and --sto FILE may be added to any of them, or given "
+                         "alone)")
     if args.out is None:
         for flag, value in (("--times", args.times), ("--video", args.video)):
             if value is not None:
@@ -162,13 +179,18 @@ def run(args: argparse.Namespace) -> int:
 
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         written.append(write_estimate_csv(args.csv, arm, states))
+    if args.mot is not None:
+        from myoarm.host.recording.exchange import write_mot
+
+        args.mot.parent.mkdir(parents=True, exist_ok=True)
+        written.append(write_mot(args.mot, arm, states.t, states.q, missing=args.missing))
     if source.log is not None:  # after the outputs that can fail (rendering needs OpenGL)
         written += write_torque_check(arm, env, source.log, args)
     if args.view:
         return view_replay(arm, source, spec, args.size or DEFAULT_SIZE, states, args.sto,
                            options)
     if args.sto is not None:
-        written.append(_write_sto(args.sto, arm, states))
+        written.append(_write_sto(args.sto, arm, states, args.missing))
     for path in written:
         print(path)
     return 0
@@ -179,7 +201,7 @@ def torque_check_dir(args: argparse.Namespace) -> Path | None:
     --view alone: the figures are printed)."""
     if args.out is not None:
         return args.out
-    for path in (args.csv, args.sto):
+    for path in (args.csv, args.sto, args.mot):
         if path is not None:
             return path.parent
     return None
@@ -215,11 +237,11 @@ def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
     return [paths["png"], paths["csv"], paths["json"]]
 
 
-def _write_sto(path: Path, arm, states) -> Path:
+def _write_sto(path: Path, arm, states, missing: str = "drop") -> Path:
     from myoarm.host.recording.exchange import write_sto
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    return write_sto(path, arm, states)
+    return write_sto(path, arm, states, missing=missing)
 
 
 def render_replay(arm, states, extras, out: Path, times_arg, size, video_path,

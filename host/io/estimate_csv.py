@@ -12,6 +12,7 @@ Columns, in this order (joint and muscle names come from the arm file):
       lt_<M>                  tendon length, m
       ft_<M>                  tendon force, N
       arm_<M>                 signed moment arm, m (torque about the spanned joint's +x per N)
+      lmt_<M>                 musculotendon length l^MT, m (the path, eq. 1-2)
       flags_<M>               integer bitmask (myoarm.host.muscles.flags.MuscleFlag)
 
 Floats are written with the shortest repr that round-trips exactly (Python's repr), NaN as
@@ -36,6 +37,7 @@ MUSCLE_FIELDS: tuple[tuple[str, str], ...] = (
     ("lt", "tendon_length"),
     ("ft", "tendon_force"),
     ("arm", "moment_arm"),
+    ("lmt", "musculotendon_length"),
     ("flags", "flags"),
 )
 # (column prefix, MuscleStates field) per moving joint, in column order.
@@ -57,6 +59,7 @@ COLUMN_UNITS: dict[str, str] = {
     "lt": "m",
     "ft": "N",
     "arm": "m",
+    "lmt": "m",
     "flags": "bitmask",
 }
 

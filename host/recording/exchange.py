@@ -6,13 +6,22 @@
   or ``nan`` mark missing angles.
 - `read_mot`: an OpenSim ``.mot`` motion: header lines up to ``endheader``, then a tab- or
   space-separated table whose first row names the columns. The ``time`` column and one column
-  per moving joint are used; a joint's column is the one whose name equals the joint name,
-  compared case-insensitively (other columns are ignored). Angles are degrees when the header
-  says ``inDegrees=yes`` (the OpenSim default when absent is taken as yes), radians when ``no``.
-- `write_sto`: estimated MuscleStates as an OpenSim storage file (``version=1``, ``nRows``,
-  ``nColumns``, ``inDegrees=no``, ``endheader``; columns ``time`` then per muscle
-  ``<M>/activation``, ``<M>/fiber_length`` (m), ``<M>/tendon_force`` (N)), tab-separated,
-  written atomically.
+  per moving joint are used; a joint's column is named after the joint (the coordinate) or is
+  the coordinate's value path ``/jointset/<J>/<J>/value`` (OpenSim 4's STOFileAdapter), compared
+  case-insensitively (other columns are ignored). Angles are degrees when the header says
+  ``inDegrees=yes`` (the OpenSim default when absent is taken as yes), radians when ``no``.
+- `write_mot`: measured coordinates as an OpenSim motion (degrees, columns named after the
+  coordinates of the exported model, docs/formats.md).
+- `write_sto`: estimated states as an OpenSim storage file with the exported model's state
+  paths: ``/jointset/<J>/<J>/value`` and ``/speed`` (rad, rad/s), ``/forceset/<M>/activation``
+  and ``/forceset/<M>/fiber_length`` (m).
+
+Both writers write the header ``<name>``, ``version=1``, ``nRows``, ``nColumns``,
+``inDegrees``, ``rowsLeftOut``, ``endheader``, then tab-separated rows, atomically. A value that
+does not exist is never made up: by default (``missing="drop"``) its row is left out (the header
+counts them), because ``opensim.Storage`` — the GUI and OpenSim's tools — cannot read a NaN in
+any spelling and stops at the first; ``missing="nan"`` keeps every row and writes ``NaN``, which
+``opensim.TimeSeriesTable`` reads.
 
 Every reading error is an InputError naming the file and, where it applies, line and column.
 Times must be finite and strictly increasing.
@@ -31,10 +40,10 @@ from myoarm.host.errors import InputError
 from myoarm.host.io.atomic import atomic_write
 from myoarm.host.model.arm import Arm
 
+# (state name in the model, MuscleStates field) per muscle: Millard2012EquilibriumMuscle's
 STO_FIELDS: tuple[tuple[str, str], ...] = (
     ("activation", "activation"),
     ("fiber_length", "fiber_length"),
-    ("tendon_force", "tendon_force"),
 )
 
 
@@ -128,11 +137,12 @@ def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.nda
         raise InputError(f"{path}: line {header_line}: no 'time' column in {names}")
     index = [lower.index("time")]
     for j in arm.joint_names:
-        hits = [i for i, n in enumerate(lower) if n == j.lower()]
+        labels = (j.lower(), f"/jointset/{j}/{j}/value".lower())
+        hits = [i for i, n in enumerate(lower) if n in labels]
         if len(hits) != 1:
             what = "no" if not hits else "more than one"
-            raise InputError(f"{path}: line {header_line}: {what} column named {j!r} "
-                             f"(case-insensitive) among {names}")
+            raise InputError(f"{path}: line {header_line}: {what} column named {j!r} or "
+                             f"'/jointset/{j}/{j}/value' (case-insensitive) among {names}")
         index.append(hits[0])
     rows, linenos = [], []
     for n, line in enumerate(lines[k + 1:], start=k + 2):
@@ -153,32 +163,72 @@ def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.nda
 
 
 def sto_columns(arm: Arm) -> list[str]:
-    """The .sto column labels for `arm`, in file order."""
-    return ["time"] + [f"{m}/{label}" for m in arm.muscle_names for label, _ in STO_FIELDS]
+    """The .sto column labels for `arm`, in file order (the exported model's state paths)."""
+    return (["time"]
+            + [f"/jointset/{j}/{j}/{v}" for j in arm.joint_names for v in ("value", "speed")]
+            + [f"/forceset/{m}/{label}" for m in arm.muscle_names for label, _ in STO_FIELDS])
+
+
+def mot_columns(arm: Arm) -> list[str]:
+    """The .mot column labels for `arm`: time and the coordinates (named after the joints)."""
+    return ["time", *arm.joint_names]
+
+
+MISSING = ("drop", "nan")  # what a row with a missing value becomes
+
+
+def _storage_text(name: str, columns: list[str], data: np.ndarray, in_degrees: bool,
+                  missing: str) -> str:
+    if missing not in MISSING:
+        raise ValueError(f"missing: expected one of {MISSING}, got {missing!r}")
+    left_out = 0
+    if missing == "drop":
+        whole = np.isfinite(data).all(axis=1)
+        left_out = int((~whole).sum())
+        data = data[whole]
+    lines = [name, "version=1", f"nRows={data.shape[0]}", f"nColumns={len(columns)}",
+             f"inDegrees={'yes' if in_degrees else 'no'}", f"rowsLeftOut={left_out}",
+             "endheader", "\t".join(columns)]
+    lines += ["\t".join("NaN" if v != v else repr(v) for v in row) for row in data.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def _write(path: str | os.PathLike[str], text: str) -> Path:
+    path = Path(path)
+    with atomic_write(path, "w", newline="\n") as fh:
+        fh.write(text)
+    return path
 
 
 def write_sto(path: str | os.PathLike[str], arm: Arm, states: Any,
-              name: str = "myoarm_muscle_states") -> Path:
-    """Write the muscle states (a MuscleStates) as an OpenSim storage file, atomically."""
+              name: str = "myoarm_states", missing: str = "drop") -> Path:
+    """Write the estimated states (a MuscleStates) as an OpenSim storage file, atomically."""
     t = np.asarray(states.t, dtype=float)
     if t.ndim != 1:
         raise ValueError(f"states.t must be 1-D, got shape {t.shape}")
-    nm = len(arm.muscle_names)
+    n, nm, dof = t.shape[0], len(arm.muscle_names), arm.dof
+    coords = [np.asarray(x, dtype=float) for x in (states.q, states.qd)]
+    for x in coords:
+        if x.shape != (n, dof):
+            raise ValueError(f"states.q/qd have shape {x.shape}, expected {(n, dof)}")
+    joints = np.stack(coords, axis=2).reshape(n, 2 * dof)
     blocks = []
     for _, field in STO_FIELDS:
         arr = np.asarray(getattr(states, field), dtype=float)
-        if arr.shape != (t.shape[0], nm):
-            raise ValueError(f"states.{field} has shape {arr.shape}, expected "
-                             f"{(t.shape[0], nm)}")
+        if arr.shape != (n, nm):
+            raise ValueError(f"states.{field} has shape {arr.shape}, expected {(n, nm)}")
         blocks.append(arr)
-    per_muscle = np.stack(blocks, axis=2).reshape(t.shape[0], nm * len(STO_FIELDS))
-    data = np.concatenate([t[:, None], per_muscle], axis=1)
-    cols = sto_columns(arm)
-    path = Path(path)
-    with atomic_write(path, "w", newline="\n") as fh:
-        fh.write(f"{name}\nversion=1\nnRows={data.shape[0]}\nnColumns={len(cols)}\n"
-                 "inDegrees=no\nendheader\n")
-        fh.write("\t".join(cols) + "\n")
-        for row in data.tolist():
-            fh.write("\t".join(repr(v) for v in row) + "\n")
-    return path
+    muscles = np.stack(blocks, axis=2).reshape(n, nm * len(STO_FIELDS))
+    data = np.concatenate([t[:, None], joints, muscles], axis=1)
+    return _write(path, _storage_text(name, sto_columns(arm), data, False, missing))
+
+
+def write_mot(path: str | os.PathLike[str], arm: Arm, t, q,
+              name: str = "myoarm_coordinates", missing: str = "drop") -> Path:
+    """Write joint angles q (N, dof) rad at times t (N,) s as an OpenSim motion in degrees."""
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if t.ndim != 1 or q.shape != (t.shape[0], arm.dof):
+        raise ValueError(f"t {t.shape} and q {q.shape}: expected (N,) and (N, {arm.dof})")
+    data = np.concatenate([t[:, None], np.degrees(q)], axis=1)
+    return _write(path, _storage_text(name, mot_columns(arm), data, True, missing))
