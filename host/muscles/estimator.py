@@ -43,21 +43,19 @@ class EstimatorOptions:
 
     @property
     def method_code(self) -> int:
-        try:
-            return _METHOD_CODES[self.estimator]
-        except KeyError:
-            raise InputError(
-                f"estimator: expected one of {sorted(_METHOD_CODES)}, got {self.estimator!r}"
-            ) from None
+        return _code(_METHOD_CODES, "estimator", self.estimator)
 
     @property
     def fv_code(self) -> int:
-        try:
-            return _FV_CODES[self.force_velocity]
-        except KeyError:
-            raise InputError(
-                f"force_velocity: expected one of {sorted(_FV_CODES)}, got {self.force_velocity!r}"
-            ) from None
+        return _code(_FV_CODES, "force_velocity", self.force_velocity)
+
+
+def _code(codes: dict[str, int], option: str, value: str) -> int:
+    """The kernels' code of an option's value; InputError naming the choices."""
+    try:
+        return codes[value]
+    except KeyError:
+        raise InputError(f"{option}: expected one of {sorted(codes)}, got {value!r}") from None
 
 
 @dataclass(frozen=True)
