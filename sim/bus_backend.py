@@ -8,10 +8,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from urllib.parse import parse_qsl
 
-from myoarm.host.bus.bus import SerialBus
+from myoarm.host.bus.bus import SerialBus, url_forms
 from myoarm.sim.process import SimProcess
 
-URL_FORMS = "'sim', 'sim:?KEY=VALUE&…' or a device path such as /dev/ttyUSB0"
 # Query keys of a sim: URL → `myoarm sim serve` options (repeatable ones may appear twice).
 SIM_OPTIONS = {
     "arm": "--arm", "env": "--env", "servos": "--servos", "seed": "--seed", "noise": "--noise",
@@ -51,13 +50,13 @@ def parse_sim_url(url: str) -> list[str] | None:
         return None
     rest = url[4:]
     if rest and not rest.startswith("?"):
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}")
+        raise ValueError(f"bus URL {url!r}: expected {url_forms()}")
     args: list[str] = []
     seen: set[str] = set()
     try:
         pairs = parse_qsl(rest[1:], keep_blank_values=True, strict_parsing=bool(rest[1:]))
     except ValueError:
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}") from None
+        raise ValueError(f"bus URL {url!r}: expected {url_forms()}") from None
     for key, value in pairs:
         name = key.replace("-", "_")
         if name not in SIM_OPTIONS:
@@ -76,5 +75,5 @@ def open_sim_bus(url: str, baud: int, backend_args: Sequence[str] = ()) -> SimBu
     """The opener of the "sim" scheme: the URL's serve options, then `backend_args`."""
     serve = parse_sim_url(url)
     if serve is None:
-        raise ValueError(f"bus URL {url!r}: expected {URL_FORMS}")
+        raise ValueError(f"bus URL {url!r}: expected {url_forms()}")
     return SimBus([*serve, *backend_args], baud)

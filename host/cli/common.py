@@ -166,6 +166,13 @@ def check_output_file(path: Path) -> None:
         raise NotADirectoryError(20, "not a directory", str(parent))
 
 
+def refuse_existing(path: Path, force: bool) -> None:
+    """An output that is already there is replaced only when asked (--force)."""
+    if path.exists() and not force:
+        raise FileExistsError(17, "already exists (not overwriting it; --force replaces it)",
+                              str(path))
+
+
 def check_output_dir(path: Path) -> None:
     if path.exists() and not path.is_dir():
         raise NotADirectoryError(20, "exists and is not a directory (--out DIR)", str(path))

@@ -11,7 +11,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter
+from myoarm.host.cli.common import PROG, HelpFormatter, refuse_existing
 
 EPILOG = """\
 examples:
@@ -95,15 +95,15 @@ def run_list(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from myoarm.host.config import CONFIG_DIR, builtin_file, catalog
+    from myoarm.host.config.builtin import OPTION
 
     table = Table(title=f"built-in configuration files ({CONFIG_DIR})", title_justify="left")
     for column in ("KIND/NAME", "description", "option"):
         table.add_column(column)
-    option = {"arm": "--arm", "env": "--env", "motion": "--motion", "hardware": "--hardware"}
     for kind, names in catalog().items():
         for name in names:
             table.add_row(f"{kind}/{name}", _description(builtin_file(kind, name)),
-                          f"{option[kind]} {name}")
+                          f"{OPTION[kind]} {name}")
     Console(file=sys.stdout, soft_wrap=False, width=max(100, Console().width)).print(table)
     print(f"copy one out to edit it: {PROG} configs copy KIND/NAME DEST")
     return 0
@@ -118,17 +118,16 @@ def run_show(args: argparse.Namespace) -> int:
 
 def run_copy(args: argparse.Namespace) -> int:
     from myoarm.host.config import builtin_file
+    from myoarm.host.config.builtin import OPTION
     from myoarm.host.io.atomic import atomic_write
 
     kind, name = lookup(args.name)
     source = builtin_file(kind, name)
     dest = args.dest / f"{name}.toml" if args.dest.is_dir() else args.dest
-    if dest.exists() and not args.force:
-        raise FileExistsError(17, "already exists (not overwriting it; --force replaces it)",
-                              str(dest))
+    refuse_existing(dest, args.force)
     if not dest.parent.is_dir():
         raise FileNotFoundError(2, "no such folder for the copy", str(dest.parent))
     with atomic_write(dest) as fh:
         fh.write(source.read_text(encoding="utf-8"))
-    print(f"copied {kind}/{name} to {dest}; pass it as {'--' + kind} {dest}")
+    print(f"copied {kind}/{name} to {dest}; pass it as {OPTION[kind]} {dest}")
     return 0

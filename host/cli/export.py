@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, SERVO_ARM, HelpFormatter, arm_help, check_output_file
+from myoarm.host.cli.common import (
+    PROG,
+    SERVO_ARM,
+    HelpFormatter,
+    arm_help,
+    check_output_file,
+    refuse_existing,
+)
 
 DESCRIPTION = """\
 Write the arm as an OpenSim 4 model (.osim): a body per link (mass, centre of mass, inertia),
@@ -52,9 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() != ".osim":
         raise InputError(f"--out: expected a .osim file name, got {str(args.out)!r}")
     check_output_file(args.out)
-    if args.out.exists() and not args.force:
-        raise FileExistsError(17, "already exists (not overwriting it; --force replaces it)",
-                              str(args.out))
+    refuse_existing(args.out, args.force)
     version = software_version()["myoarm"] or "unknown"
     note = (f"Exported by myoarm {version} from the arm {arm.name!r} in environment "
             f"{env.name!r}; coordinates are the arm's joint angles (rad).")

@@ -8,7 +8,7 @@ import math
 import textwrap
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file
+from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file, refuse_existing
 from myoarm.host.muscles.fitting import DEFAULT_PASSIVE_MAX, DEFAULT_WINDOW
 
 AUTO_RESERVE = 2.0  # --strength auto: the weakest pose holds twice the worst static need
@@ -150,9 +150,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(args.out)
     if args.out.exists() and source.exists() and args.out.resolve() == source.resolve():
         raise InputError(f"--out {args.out}: that is the input arm file (not overwriting it)")
-    if args.out.exists() and not args.force:
-        raise FileExistsError(17, "already exists (not overwriting it; --force replaces it)",
-                              str(args.out))
+    refuse_existing(args.out, args.force)
     strengths = _strengths(arm, args)
     fitted = fit_arm(arm, args.window, args.passive_max, strengths)
     source_text = source.read_text(encoding="utf-8")

@@ -268,12 +268,11 @@ def replay_animation(arm, source, spec: str, options=None):
     (myoarm.host.animation.animations.build_log_animation); no ghost unless the source is a log."""
     import dataclasses
 
-    from myoarm.host.animation.animations import build_log_animation
+    from myoarm.host.animation.animations import DEFAULT_OPTIONS, build_log_animation
     from myoarm.host.config import load_environments
 
     envs, _ = load_environments(spec)
-    animation = build_log_animation(arm, source, envs, **({"options": options} if options
-                                                           else {}))
+    animation = build_log_animation(arm, source, envs, options=options or DEFAULT_OPTIONS)
     if source.cmd_q is None:
         animation = dataclasses.replace(animation, ghosted=None)
     return animation

@@ -9,6 +9,7 @@ A value names a built-in file when it is one of that kind's names (or `KIND/NAME
 from __future__ import annotations
 
 import os
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -30,7 +31,13 @@ def _check_kind(kind: str) -> None:
 def builtin_names(kind: str) -> list[str]:
     """The built-in files of `kind`, by name (file stem), sorted."""
     _check_kind(kind)
-    return sorted(p.stem for p in (CONFIG_DIR / kind).glob("*.toml"))
+    return list(_names(kind))
+
+
+@cache
+def _names(kind: str) -> tuple[str, ...]:
+    # package data: listed once per process, not at every option that names a config
+    return tuple(sorted(p.stem for p in (CONFIG_DIR / kind).glob("*.toml")))
 
 
 def builtin_file(kind: str, name: str) -> Path:
@@ -49,10 +56,10 @@ def builtin_name(kind: str, value: str | os.PathLike[str]) -> str | None:
     if not isinstance(value, str):
         return None
     name = value.removeprefix(f"{kind}/")
-    if name in builtin_names(kind) and (name == value and "/" not in value
-                                        or not Path(value).exists()):
-        return name
-    return None
+    if name not in _names(kind) or "/" in name:
+        return None
+    # a bare name is always the built-in; KIND/NAME only when no such file exists
+    return name if name == value or not Path(value).exists() else None
 
 
 def resolve(kind: str, value: str | os.PathLike[str]) -> Path:
