@@ -17,7 +17,6 @@ Targets: ≥ 0.8 of the limit at 1 Mbps with p99 jitter ≤ 0.5 ms; 200 Hz with 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -56,6 +55,7 @@ def measure(baud: int, rate_hz: float | None, seconds: float,
     from myoarm.host.bus.setup import apply_setup
     from myoarm.host.config import DEFAULT_ARM, load_arm, load_motion
     from myoarm.host.config.hardware import sim_hardware
+    from myoarm.host.dynamics.motion import with_duration
     from myoarm.host.live.loop import LiveOptions, run_live
     from myoarm.host.live.session import DEFAULT_LIVE_MOTION
     from myoarm.host.recording.log import LogWriter
@@ -63,7 +63,7 @@ def measure(baud: int, rate_hz: float | None, seconds: float,
     arm = load_arm(DEFAULT_ARM)
     hardware = sim_hardware(arm, baud=baud)
     # the demo motion played over `seconds` (slower than its own T: still feasible)
-    motion = dataclasses.replace(load_motion(DEFAULT_LIVE_MOTION, arm), duration=seconds)
+    motion = with_duration(load_motion(DEFAULT_LIVE_MOTION, arm), seconds)
     limit = wire_limit_hz(arm.dof, baud)
     rate = wire_fraction * limit if rate_hz is None else rate_hz
     with tempfile.TemporaryDirectory() as tmp, \

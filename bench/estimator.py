@@ -83,10 +83,10 @@ def _best_time(fn: Any, repeats: int) -> tuple[float, Any]:
 
 
 def _motion_samples(motion: Any, n: int) -> tuple[np.ndarray, ...]:
-    from myoarm.host.dynamics.motion import cosine_motion
+    from myoarm.host.dynamics.motion import motion_samples
 
     t = np.linspace(0.0, motion.duration, n)
-    q, qd, qdd = cosine_motion(motion, t)
+    q, qd, qdd = motion_samples(motion, t)
     return t, q, qd, qdd
 
 

@@ -38,12 +38,18 @@ def build_pinocchio_model(arm: Arm, env: Environment) -> Any:
         else:
             parent = model.addJoint(parent, pin.JointModelRX(), placement, joint.name)
             frame = pin.SE3.Identity()
-        # solid cylinder, written out here rather than taken from Link so the reference stays
-        # independent of the code it checks (docs/method.md §4)
-        m, r, ln = link.mass, link.radius, link.length
-        i_t = m * (3.0 * r**2 + ln**2) / 12.0
-        inertia = pin.Inertia(m, np.array([0.0, 0.0, ln / 2]), np.diag([i_t, i_t, m * r**2 / 2]))
+        # the body (a solid cylinder unless the file gives its COM or inertia) and each point
+        # mass as a body of its own, written out here rather than taken from Link's combined
+        # figures so the reference stays independent of the code it checks (docs/method.md §4)
+        m, r, ln = link.body_mass, link.radius, link.length
+        c = ln / 2 if link.body_com is None else link.body_com
+        i_t = m * (3.0 * r**2 + ln**2) / 12.0 if link.body_inertia is None else link.body_inertia
+        inertia = pin.Inertia(m, np.array([0.0, 0.0, c]), np.diag([i_t, i_t, m * r**2 / 2]))
         model.appendBodyToJoint(parent, inertia, frame)
+        for point in link.point_masses:
+            at = frame * pin.SE3(np.eye(3), np.array([0.0, 0.0, point.at]))
+            model.appendBodyToJoint(parent, pin.Inertia(point.mass, np.zeros(3),
+                                                        np.zeros((3, 3))), at)
         # the next joint: l_i further along this link's z axis
         placement = frame * pin.SE3(np.eye(3), np.array([0.0, 0.0, link.length]))
         if i == len(arm.joints) - 1 and env.payload_mass > 0.0:

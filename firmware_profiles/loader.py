@@ -30,6 +30,13 @@ _MOTOR_KEYS = {
     "no_load_current", "has_current_sensor", "pwm_max",
 }
 _MOTOR_OPTIONAL = {"torque_per_amp", "standby_current"}  # standby_current: informational only
+# The actuator beyond the datasheet, all required: (key, record field, allows zero)
+_ACTUATOR_KEYS = (
+    ("rotor_inertia_kgm2", "rotor_inertia", True),
+    ("coulomb_friction_nm", "coulomb_friction", True),
+    ("viscous_friction_nm_s", "viscous_friction", True),
+    ("coulomb_smoothing_rad_s", "coulomb_smoothing", False),
+)
 _ITEM_REQUIRED = {"name", "addr", "size", "access", "mem"}
 _ITEM_OPTIONAL = {"default", "min", "max", "signed", "unit", "si_unit", "si_factor"}
 # X-series: EEPROM is everything below Torque Enable (64).
@@ -147,8 +154,16 @@ def _baud_rates(file: Path, table: dict[str, Any]) -> dict[int, int]:
 
 
 def _motor(file: Path, table: dict[str, Any]) -> MotorFigures:
-    _no_unknown(file, table, _MOTOR_KEYS | _MOTOR_OPTIONAL, "motor")
+    actuator_keys = {k for k, _, _ in _ACTUATOR_KEYS}
+    _no_unknown(file, table, _MOTOR_KEYS | _MOTOR_OPTIONAL | actuator_keys, "motor")
     num = (int, float)
+    actuator = {}
+    for key, attr, zero_ok in _ACTUATOR_KEYS:
+        v = _need(file, table, key, num, "motor")
+        if isinstance(v, bool) or not math.isfinite(v) or v < 0 or (v == 0 and not zero_ok):
+            raise ConfigError(file, f"motor.{key}",
+                              "a number >= 0" if zero_ok else "a positive number", repr(v))
+        actuator[attr] = float(v)
     vals = {}
     for key in ("gear_ratio", "rated_voltage", "stall_torque", "stall_current",
                 "no_load_speed_rpm", "no_load_current"):
@@ -166,6 +181,7 @@ def _motor(file: Path, table: dict[str, Any]) -> MotorFigures:
         no_load_current=vals["no_load_current"], torque_per_amp=float(tpa),
         has_current_sensor=_need(file, table, "has_current_sensor", bool, "motor"),
         pwm_max=_need(file, table, "pwm_max", int, "motor"),
+        **actuator,
     )
 
 

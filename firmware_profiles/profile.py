@@ -40,6 +40,19 @@ class MotorFigures:
     torque_per_amp: float  # N·m/A, ≈ stall torque / stall current (no official constant)
     has_current_sensor: bool  # False on XL430: item 126 is Present Load (0.1 % of stall)
     pwm_max: int  # Goal PWM / PWM Limit full scale (885 on X-series)
+    # The actuator beyond the datasheet (estimates; the profile's comments give the source):
+    rotor_inertia: float  # kg m², the rotor's inertia reflected to the output (J_rotor·N²)
+    coulomb_friction: float  # N·m at the output, smoothed as tanh(ω / coulomb_smoothing)
+    viscous_friction: float  # N·m·s/rad at the output
+    coulomb_smoothing: float  # rad/s
+
+    @property
+    def coulomb_current_equivalent(self) -> float:
+        """N·m: the Coulomb-like term of torque_per_amp × the sensed current (the gear's
+        Coulomb friction plus the no-load current's share); a servo without a current sensor
+        reports load, i.e. motor torque, so only the friction counts."""
+        extra = self.torque_per_amp * self.no_load_current if self.has_current_sensor else 0.0
+        return self.coulomb_friction + extra
 
 
 @dataclass(frozen=True)

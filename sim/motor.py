@@ -18,9 +18,10 @@ Modelling choices (the e-manual gives gains, not the units they multiply):
   shaft while torque is on (pwm 0 brakes through back-EMF); torque off opens the H-bridge: no
   electrical torque at all. Current = tau/torque_per_amp + no-load current·sign(omega).
 
-Constants (MODEL_CONSTANTS, per model; the figures say nothing about them):
-- Armature (rotor inertia reflected to the output) and output friction (Coulomb, smoothed as
-  tanh(omega/0.01 rad/s) so a settled arm has none, plus viscous); see MODEL_CONSTANTS.
+Actuator figures beyond the datasheet come from the profile (rotor inertia reflected to the
+output, output friction: Coulomb smoothed as tanh(omega/coulomb_smoothing) so a settled arm
+has none, plus viscous), unless the arm file's [[actuators]] give a servo its own, with a
+current-sensor offset (ActuatorOverride). Constants the same for every model (MotorConstants):
 - Heat: first-order, dT/dt = (I²·R·R_th - (T - 25 °C))/tau_th with R = V_rated/I_stall and
   R_th set so that stall current would hold the winding 150 K above ambient; tau_th = 240 s.
   At stall an XM430 passes its 80 °C Temperature Limit (the profile's default; a MotorCommand
@@ -30,6 +31,10 @@ Constants (MODEL_CONSTANTS, per model; the figures say nothing about them):
   1 s; raised on every step while that lasts. Overheating (bit 2): every step while T > limit.
   Injected faults (myoarm.sim.plant.Plant.inject_fault) are raised once. The device latches them.
 - Input voltage: the rated voltage less 0.05 Ω times the bus's total current.
+- Present Current (Present Load) reports the current (motor torque) through a first-order
+  filter of 2 ms: the winding's inductance and the firmware's averaging smooth what a sensor
+  reads. Without it a host sampling at a fixed phase of its own goal updates would alias the
+  position controller's step-to-step PWM dither into a slow error.
 """
 
 from __future__ import annotations
@@ -70,36 +75,29 @@ class SensorNoise:
 
 @dataclass(frozen=True)
 class MotorConstants:
-    """What a MotorFigures does not say; per model, documented in MODEL_CONSTANTS."""
+    """What the emulator needs beyond a profile's figures (the same for every model)."""
 
-    armature: float  # kg m², rotor inertia reflected to the output (J_rotor·N²)
-    coulomb: float  # N·m, Coulomb friction at the output (torque on or off)
-    viscous: float  # N·m·s/rad, viscous friction at the output
     stall_rise: float = 150.0  # K, steady winding rise at stall current (sets R_th)
     thermal_tau: float = 240.0  # s, first-order thermal time constant
     overload_time: float = 1.0  # s of saturated output without motion before bit 5
     supply_resistance: float = 0.05  # Ω, supply and cable: the input voltage sags with current
-    friction_smoothing: float = 0.01  # rad/s: Coulomb friction is tanh(omega/this)
+    sensor_filter: float = 2e-3  # s, first-order: what Present Current / Load reports
 
 
-# XL330-M288: Rhoban BAM identification (github.com/Rhoban/bam, params/xl330/m1.json: armature
-# 0.00199, friction_base 0.0182, viscous 0.0059). MX-64 (200:1, 6 N·m) there: armature 0.012,
-# Coulomb 0.09. XM430-W350 and XL430-W250 have no published identification: scaled from those
-# by size and gear ratio (assumptions, ±50 %).
-MODEL_CONSTANTS: dict[str, MotorConstants] = {
-    "XM430-W350": MotorConstants(armature=0.012, coulomb=0.06, viscous=0.010),
-    "XL430-W250": MotorConstants(armature=0.005, coulomb=0.03, viscous=0.006),
-    "XL330-M288": MotorConstants(armature=0.002, coulomb=0.018, viscous=0.0059),
-}
+CONSTANTS = MotorConstants()
 
 
-def constants_for(profile: Profile) -> MotorConstants:
-    """The model's constants; an unknown model gets them scaled from its stall torque."""
-    c = MODEL_CONSTANTS.get(profile.model_name)
-    if c is not None:
-        return c
-    s = profile.motor.stall_torque
-    return MotorConstants(armature=0.003 * s, coulomb=0.015 * s, viscous=0.0025 * s)
+@dataclass(frozen=True)
+class ActuatorOverride:
+    """A servo that differs from its profile's actuator figures (an arm file's [[actuators]]):
+    None keeps the profile's value. coulomb_friction is the Coulomb term as the sensed current
+    shows it (torque_per_amp × current: the no-load current's share plus the gear's friction);
+    current_offset is added to the sensed current (A)."""
+
+    rotor_inertia: float | None = None
+    coulomb_friction: float | None = None
+    viscous_friction: float | None = None
+    current_offset: float = 0.0
 
 
 def item_default(profile: Profile, name: str, fallback: float) -> float:
@@ -111,11 +109,11 @@ def item_default(profile: Profile, name: str, fallback: float) -> float:
 # Per-servo parameter row (float64), filled by `servo_params`.
 (P_DOF, P_ZERO, P_DIR, P_TAU_STALL, P_V_RATED, P_W_NL, P_KT, P_I_NL, P_R_WIND, P_PWM_MAX,
  P_ARMATURE, P_COULOMB, P_VISCOUS, P_W_SMOOTH, P_R_TH, P_TAU_TH, P_T_LIMIT, P_MOVING,
- P_CUR_UNIT, P_HAS_SENSOR, P_OVERLOAD_T, P_R_SUPPLY, N_PARAMS) = range(23)
+ P_CUR_UNIT, P_HAS_SENSOR, P_OVERLOAD_T, P_R_SUPPLY, P_I_OFFSET, P_SENSE_TAU, N_PARAMS) = range(25)
 
 # Per-servo state row (float64).
 (S_P_TRAJ, S_V_TRAJ, S_A_TRAJ, S_I_POS, S_I_VEL, S_LAST_GOAL, S_TB_V, S_TB_A, S_ENABLED,
- S_MODE, S_TEMP, S_OVL_T, S_PWM, S_CURRENT, S_TAU, S_VOLT, S_SAT, N_STATE) = range(18)
+ S_MODE, S_TEMP, S_OVL_T, S_PWM, S_CURRENT, S_TAU, S_VOLT, S_SAT, S_SENSED, N_STATE) = range(19)
 
 # Command row (int64): MotorCommand's fields in declaration order.
 COMMAND_FIELDS = tuple(f.name for f in fields(MotorCommand))
@@ -129,9 +127,14 @@ assert len(COMMAND_FIELDS) == N_COMMAND, "MotorCommand changed: update myoarm.si
  R_POS_TRAJ, R_ERROR, N_READINGS) = range(11)
 
 
-def servo_params(profile: Profile, dof: int, zero_ticks: float, direction: int) -> np.ndarray:
+def servo_params(profile: Profile, dof: int, zero_ticks: float, direction: int,
+                 actuator: ActuatorOverride | None = None) -> np.ndarray:
     m = profile.motor
-    c = constants_for(profile)
+    c = CONSTANTS
+    a = ActuatorOverride() if actuator is None else actuator
+
+    def own(value: float | None, default: float) -> float:
+        return default if value is None else value
     p = np.zeros(N_PARAMS)
     p[P_DOF] = dof
     p[P_ZERO] = zero_ticks
@@ -143,10 +146,18 @@ def servo_params(profile: Profile, dof: int, zero_ticks: float, direction: int) 
     p[P_I_NL] = m.no_load_current
     p[P_R_WIND] = m.rated_voltage / m.stall_current  # the stall current is V/R
     p[P_PWM_MAX] = m.pwm_max
-    p[P_ARMATURE] = c.armature
-    p[P_COULOMB] = c.coulomb
-    p[P_VISCOUS] = c.viscous
-    p[P_W_SMOOTH] = c.friction_smoothing
+    p[P_ARMATURE] = own(a.rotor_inertia, m.rotor_inertia)
+    p[P_COULOMB] = m.coulomb_friction
+    if a.coulomb_friction is not None:  # the figure as the current shows it: the profile's
+        # no-load current first, the gear's friction for the rest
+        no_load = m.coulomb_current_equivalent - m.coulomb_friction
+        p[P_COULOMB] = max(0.0, a.coulomb_friction - no_load)
+        if a.coulomb_friction < no_load:
+            p[P_I_NL] = a.coulomb_friction / m.torque_per_amp
+    p[P_VISCOUS] = own(a.viscous_friction, m.viscous_friction)
+    p[P_W_SMOOTH] = m.coulomb_smoothing
+    p[P_I_OFFSET] = a.current_offset
+    p[P_SENSE_TAU] = c.sensor_filter
     p[P_R_TH] = c.stall_rise / (m.stall_current**2 * p[P_R_WIND])
     p[P_TAU_TH] = c.thermal_tau
     p[P_T_LIMIT] = item_default(profile, "Temperature Limit", 80.0)
@@ -334,10 +345,14 @@ def sense(pp, ss, c, sign, q, qd, enabled, noise, inject, out, dt):
         err |= ERR_OVERHEATING
     out[R_POSITION] = round(pp[P_ZERO] + sign * q * TICKS_PER_RAD + c[C_HOMING] + noise[0])
     out[R_VELOCITY] = round(vel_units + noise[1])
+    # the sensed value follows the current through a first-order filter (the winding's
+    # inductance and the firmware's averaging), not the PWM's step-to-step dither
+    sensed = amps if pp[P_HAS_SENSOR] != 0.0 else tau / pp[P_TAU_STALL]
+    ss[S_SENSED] += min(1.0, dt / pp[P_SENSE_TAU]) * (sensed - ss[S_SENSED])
     if pp[P_HAS_SENSOR] != 0.0:
-        out[R_CURRENT] = round(amps / pp[P_CUR_UNIT] + noise[2])
+        out[R_CURRENT] = round((ss[S_SENSED] + pp[P_I_OFFSET]) / pp[P_CUR_UNIT] + noise[2])
     else:  # Present Load, 0.1 % of stall torque
-        out[R_CURRENT] = round(1000.0 * tau / pp[P_TAU_STALL] + noise[2])
+        out[R_CURRENT] = round(1000.0 * ss[S_SENSED] + noise[2])
     out[R_PWM] = round(ss[S_PWM])
     out[R_TEMPERATURE] = round(ss[S_TEMP])
     out[R_MOVING] = 1 if abs(out[R_VELOCITY]) > pp[P_MOVING] else 0

@@ -204,7 +204,10 @@ class Plant:
         self._moving = np.array(arm.moving, dtype=np.int64)
         self._pp = np.zeros((len(self.mounts), mo.N_PARAMS))
         for k, s in enumerate(self.mounts):
-            self._pp[k] = mo.servo_params(s.profile, s.dof, s.zero_ticks, s.direction)
+            a = arm.actuator(arm.moving[s.dof])  # the arm file's own figures for this servo
+            own = mo.ActuatorOverride(a.rotor_inertia, a.coulomb_friction, a.viscous_friction,
+                                      a.current_offset)
+            self._pp[k] = mo.servo_params(s.profile, s.dof, s.zero_ticks, s.direction, own)
         self._limits = np.zeros((3, dof))  # lower, upper, armature per dof
         self._limits[0], self._limits[1] = arm.lower, arm.upper
         for row in self._pp:

@@ -32,7 +32,7 @@ LAYERS = [
     ["host.recording", "host.render"],
     ["host.replay", "sim"],
     ["host.crosscheck", "host.animation"],
-    ["host.live"],
+    ["host.identify", "host.live"],
     ["bench"],
     ["host.cli"],
 ]

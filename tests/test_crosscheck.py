@@ -25,6 +25,7 @@ from myoarm.host.crosscheck import (
     servo_torque,
     write_crosscheck,
 )
+from myoarm.host.dynamics.actuator import actuators_of
 from myoarm.host.dynamics.motion import cosine_motion
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.errors import InputError
@@ -213,14 +214,16 @@ def test_sim_serve_truth_to_an_unwritable_path_exits_2(tmp_path):
 
 
 def synthetic_log(tmp_path, start, lag_s=0.0):
-    """The servo-demo motion sampled exactly at 200 Hz, current = τ_ID / torque_per_amp; and a
+    """The servo-demo motion sampled exactly at 200 Hz, current = (τ_ID + the servos' rotor
+    inertia and friction) / torque_per_amp; and a
     2 kHz truth of the same motion (shifted by lag_s)."""
     motion = load_motion(DEFAULT_LIVE_MOTION, ARM)
     rate, pre, post = 200.0, 0.3, 0.3
     t = np.arange(int((pre + motion.duration + post) * rate)) / rate
     q, qd, qdd = cosine_motion(motion, t - pre)
     tau = inverse_dynamics(ARM, ENV_B, q, qd, qdd)
-    cur = tau / XM.motor.torque_per_amp
+    act = actuators_of(ARM, [XM, XM])  # what the servos' current adds (eq. I5)
+    cur = (tau + act.regressor(qd, qdd) @ act.vector()) / act.factor
     meta = {"joints": list(ARM.joint_names), "rate_hz": rate, "start_monotonic": start,
             "servos": {"servos": [{"joint": j, "servo_id": k + 1, "model_name": "XM430-W350",
                                    "model_number": 1020, "firmware": 48}
@@ -251,7 +254,8 @@ def test_crosscheck_of_an_exact_motion_is_close_and_aligned(tmp_path):
     for j in check.joints:
         assert check.rms_true_pct[j] < 0.5
         assert check.rms_servo_pct[j] < 0.5
-    assert check.used.sum() >= 0.9 * 3.0 * 200
+    # eq. 25 dwells near its ends, which lie on the joints' limits: the 1° nearest are not used
+    assert check.used.sum() >= 0.7 * 3.0 * 200
     assert np.all(check.used <= check.motion)
     # a truth 20 ms off shows: the alignment is what makes the figure
     log2, late = synthetic_log(tmp_path / "late", start=5000.0, lag_s=0.02)

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from test_view import _env, display  # noqa: F401 - the Xvfb fixture
 
-from myoarm.host.live.live_estimate import LiveEstimate, RunningRms, torque_per_unit
+from myoarm.host.live.live_estimate import LiveEstimate, RunningRms, servo_actuators
 from myoarm.host.live.session import LiveRequest
 from myoarm.host.live.view_process import _view_inputs
 from myoarm.host.live.with_view import run_viewed
@@ -94,7 +94,7 @@ def test_live_estimate_agrees_with_the_replay(tmp_path):
     assert follower.ended
     arm, envs, own = _view_inputs(follower.metadata)
     assert own == "B"
-    live = LiveEstimate(arm, {"B": envs["B"]}, 200.0, torque_per_unit(follower.metadata))
+    live = LiveEstimate(arm, {"B": envs["B"]}, 200.0, servo_actuators(arm, follower.metadata))
     t, tau, act, q = [], [], [], []
     for rec in records:
         live.feed(rec)
@@ -156,7 +156,7 @@ def test_switching_environment_changes_the_estimate_not_the_motion(offscreen_run
     follower = LogFollower(tmp / "live.jsonl")
     records = [r for r in follower.poll() if r["phase"] == "motion"]
     arm, envs, _ = _view_inputs(follower.metadata)
-    factors = torque_per_unit(follower.metadata)
+    factors = servo_actuators(arm, follower.metadata)
     switched = LiveEstimate(arm, envs, 200.0, factors)
     switched.switch("B")
     in_c = LiveEstimate(arm, envs, 200.0, factors)

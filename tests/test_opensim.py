@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import platform
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,8 @@ WHEELS = sys.platform.startswith("linux") and platform.machine() == "x86_64" \
     and sys.version_info[:2] == (3, 11)
 if WHEELS:
     import opensim as osim
+
+    osim.Logger.removeFileSink()  # OpenSim's default opensim.log in the working directory
 else:
     osim = pytest.importorskip(
         "opensim", reason="OpenSim 4.6 has wheels for CPython 3.11 on Linux x86_64 only")
@@ -117,8 +120,29 @@ def test_paths_and_moment_arms_equal_ours(exported, arm_name, env):
 @pytest.mark.parametrize("env", "ABC")
 @pytest.mark.parametrize("arm_name", ARMS)
 def test_inverse_dynamics_equals_ours(exported, arm_name, env):
-    arm = load_arm(arm_name)
-    model = osim.Model(str(exported[arm_name, env]))
+    assert _worst_id_difference(load_arm(arm_name), env, exported[arm_name, env]) < 1e-6
+
+
+def test_inverse_dynamics_with_point_masses_and_explicit_inertia(tmp_path):
+    """A real build's arm file: a servo at the elbow, the forearm's own COM and inertia."""
+    text = Path(load_arm("servo-arm").source).read_text(encoding="utf-8")
+    parts = text.split("[[links]]")
+    parts[2] = parts[2].replace("mass_kg = 0.5\n", "mass_kg = 0.5\npoint_masses = "
+                                "[{ at_m = 0.2, mass_kg = 0.082 }, { at_m = 0.05, mass_kg = 0.03 }]"
+                                "\n", 1)
+    parts[3] = parts[3].replace("mass_kg = 0.5\n", "mass_kg = 0.35\ncom_m = 0.08\n"
+                                "inertia_kgm2 = 0.0011\n", 1)
+    (tmp_path / "built.toml").write_text("[[links]]".join(parts), encoding="utf-8")
+    arm = load_arm(tmp_path / "built.toml")
+    assert not arm.links[1].homogeneous and arm.links[1].mass == pytest.approx(0.612)
+    for env in "BC":
+        path = write_osim(tmp_path / f"built_{env}.osim", arm, load_environment(env))
+        assert _worst_id_difference(arm, env, path) < 1e-6
+
+
+def _worst_id_difference(arm, env: str, path) -> float:
+    """Largest |OpenSim's inverse dynamics − ours| over the thesis motion, N·m."""
+    model = osim.Model(str(path))
     for k in range(model.getForceSet().getSize()):
         model.updForceSet().get(k).set_appliesForce(False)  # the skeleton alone
     state = model.initSystem()
@@ -139,7 +163,7 @@ def test_inverse_dynamics_equals_ours(exported, arm_name, env):
             udot.set(j, float(qdd[n, j]))
         tau = solver.solve(state, udot)
         worst = max(worst, *(abs(tau.get(j) - ours[n, j]) for j in range(arm.dof)))
-    assert worst < 1e-6
+    return worst
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba
@@ -16,7 +17,7 @@ from hypothesis import strategies as st
 from myoarm.bench.pinocchio_model import build_pinocchio_model
 from myoarm.host.config.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
 from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
-from myoarm.host.model.arm import Arm, Environment, Joint, Link
+from myoarm.host.model.arm import Arm, Environment, Joint, Link, PointMass
 
 RTOL = 1e-9
 ENVS = {
@@ -54,8 +55,10 @@ def random_states(rng: np.random.Generator, n: int, dof: int):
     return q, qd, qdd
 
 
-def random_chain(rng: np.random.Generator, n_links: int, extra_fixed: bool) -> Arm:
-    """First joint fixed at a random angle, the rest moving (one more fixed if asked)."""
+def random_chain(rng: np.random.Generator, n_links: int, extra_fixed: bool,
+                 explicit: bool = False) -> Arm:
+    """First joint fixed at a random angle, the rest moving (one more fixed if asked); with
+    `explicit`, links with their own COM and inertia and up to two point masses each."""
     fixed = [True] + [False] * (n_links - 1)
     if extra_fixed:
         fixed[int(rng.integers(1, n_links))] = True
@@ -70,10 +73,23 @@ def random_chain(rng: np.random.Generator, n_links: int, extra_fixed: bool) -> A
             f"L{i}",
             length=float(rng.uniform(0.05, 0.6)),
             radius=float(rng.uniform(0.005, 0.08)),
-            mass=float(rng.uniform(0.1, 3.0)),
+            body_mass=float(rng.uniform(0.1, 3.0)),
         )
         for i in range(n_links)
     )
+    if explicit:
+        links = tuple(
+            dataclasses.replace(
+                lk,
+                body_com=float(rng.uniform(0.0, lk.length)),
+                body_inertia=float(rng.uniform(1e-4, 0.05)),
+                point_masses=tuple(
+                    PointMass(float(rng.uniform(0.0, lk.length)), float(rng.uniform(0.01, 0.5)))
+                    for _ in range(int(rng.integers(0, 3)))
+                ),
+            )
+            for lk in links
+        )
     return Arm("random", joints, links, ())
 
 
@@ -110,7 +126,7 @@ def test_thesis_motion(env):
 )
 def test_random_chain(seed, n_links, extra_fixed, gravity, payload):
     rng = np.random.default_rng(seed)
-    arm = random_chain(rng, n_links, extra_fixed)
+    arm = random_chain(rng, n_links, extra_fixed, explicit=bool(seed % 2))
     g = tuple(rng.uniform(-12.0, 12.0, 3)) if gravity else (0.0, 0.0, 0.0)
     env = Environment("random", gravity=g, payload_mass=float(rng.uniform(0.1, 2.0)) * payload)
     assert_matches(arm, env, *random_states(rng, 40, arm.dof))

@@ -119,6 +119,8 @@ def test_plan_apply_idempotent(sim):
         changes = plan_setup(servos)
         assert set(changes) == {
             Change("J1", 1, "Return Delay Time", 250, 0),
+            Change("J1", 1, "Drive Mode", 0, 4),
+            Change("J2", 2, "Drive Mode", 0, 4),
             Change("J1", 1, "Operating Mode", 1, 3),
             Change("J1", 1, "Max Position Limit", 4095, 2844),
             Change("J1", 1, "Min Position Limit", 0, 1252),
@@ -161,7 +163,7 @@ def test_setup_servos_cli(sim):
         assert ok(lambda: bus.read(1, RETURN_DELAY, 1))[0] == bytes([250])  # untouched
     done = myoarm("setup-servos", "--hardware", hw, "--port", sim.port)
     assert done.returncode == 0, done.stderr
-    assert "wrote 6 value(s)" in done.stdout and "3641" in done.stdout
+    assert "wrote 8 value(s)" in done.stdout and "3641" in done.stdout
     again = myoarm("setup-servos", "--hardware", hw, "--port", sim.port)
     assert again.returncode == 0 and "nothing to change" in again.stdout
 

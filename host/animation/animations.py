@@ -18,11 +18,11 @@ def build_animation(arm, motion, environments: dict, rate: float = 1000.0,
                     options: EstimatorOptions = DEFAULT_OPTIONS) -> Animation:
     """Estimate the motion in each environment (name → Environment) and build its instances."""
     from myoarm.host.animation.frames import frames_from_states
-    from myoarm.host.dynamics.motion import cosine_motion, sample_times
+    from myoarm.host.dynamics.motion import motion_samples, sample_times
     from myoarm.host.muscles.estimator import estimate
 
     t = sample_times(motion.duration, rate)
-    q, qd, qdd = cosine_motion(motion, t)
+    q, qd, qdd = motion_samples(motion, t)
     frames, states = {}, {}
     for name, env in environments.items():
         est = estimate(arm, env, t, q, qd, qdd, options=options)

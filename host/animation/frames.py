@@ -3,8 +3,8 @@ chosen times (the `Frames` record of myoarm.host.render.frames).
 
 Two sources, one result (`Frames`):
 
-- `frames_from_motion`: the eq. 25 motion sampled at `rate` Hz (default 1 kHz) from 0 to T,
-  run through the estimator; each frame takes the sample nearest its time.
+- `frames_from_motion`: a motion (eq. 25 or a Fourier series) sampled at `rate` Hz (default
+  1 kHz) from 0 to T, run through the estimator; each frame takes the sample nearest its time.
 - `frames_from_log`: a recorded run (host.recording.log.read_log), or any replay source
   (host.replay.pipeline.Source: an angle CSV, a .mot), through the offline pipeline of
   host.replay.pipeline: uniform resample at the source's median rate (≤ 1 kHz), gaps up to
@@ -53,11 +53,11 @@ def frames_from_states(states: MuscleStates, times, source: str = "computed") ->
 
 def frames_from_motion(arm, env, motion, times, rate: float = 1000.0,
                        options: EstimatorOptions = DEFAULT_OPTIONS) -> Frames:
-    """Frames of the eq. 25 motion at `times` (s), the estimator sampled at `rate` Hz."""
-    from myoarm.host.dynamics.motion import cosine_motion, sample_times
+    """Frames of the motion (either kind) at `times` (s), the estimator sampled at `rate` Hz."""
+    from myoarm.host.dynamics.motion import motion_samples, sample_times
 
     t = sample_times(motion.duration, rate)
-    q, qd, qdd = cosine_motion(motion, t)
+    q, qd, qdd = motion_samples(motion, t)
     return frames_from_states(estimate(arm, env, t, q, qd, qdd, options=options), times)
 
 

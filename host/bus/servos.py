@@ -44,6 +44,7 @@ RETRY_WINDOW_S = 0.3  # setup and connect retry lost replies for at least this l
 TRIES = 3  # attempts of a call whose reply went missing (a host stall can outlast a timeout)
 STATE_ADDR, STATE_SIZE = 126, 10  # Present Current/Load (2), Velocity (4), Position (4)
 LOAD_FRACTION_PER_UNIT = 0.001  # Present Load is in 0.1 % of stall torque (e-manual)
+TIME_BASED_PROFILE = 0b100  # Drive Mode bit 2: Profile Velocity/Acceleration are times (ms)
 HW_ERROR_BITS = {0: "input voltage", 2: "overheating", 3: "encoder", 4: "electrical shock",
                  5: "overload"}
 USB_SERIAL_SYSFS = Path("/sys/bus/usb-serial/devices")
@@ -314,6 +315,24 @@ class ArmServos:
                 if not lo <= value <= hi:
                     raise ValueError(f"{name}: expected {lo}…{hi}, got {value}")
                 self.write_item(k, name, value)
+
+    def interpolate_goals(self, period_s: float) -> list[str]:
+        """Make each servo move to a new goal linearly over `period_s` (the loop's period), so
+        the arm follows a continuous reference instead of a staircase of goals: Drive Mode
+        bit 2 (time-based profile; EEPROM, written only where it is off, torque must be off),
+        then Profile Velocity = the period in ms and Profile Acceleration = 0 (RAM). Returns
+        one note per servo whose EEPROM was written."""
+        ms = max(1, round(period_s * 1e3))
+        notes = []
+        for k, js in enumerate(self.joints):
+            mode = self.read_item(k, "Drive Mode")
+            if not mode & TIME_BASED_PROFILE:
+                self.write_item(k, "Drive Mode", mode | TIME_BASED_PROFILE)
+                notes.append(f"{js.joint} (ID {js.servo_id}): Drive Mode {mode} → "
+                             f"{mode | TIME_BASED_PROFILE} (time-based profile, EEPROM): each "
+                             f"goal is reached linearly over the {ms} ms cycle")
+        self.set_profile(velocity=ms, acceleration=0)
+        return notes
 
     def write_goals(self, q: Sequence[float] | np.ndarray) -> list[int]:
         """One SYNC_WRITE of Goal Position (after to_ticks: out-of-limit q never leaves);

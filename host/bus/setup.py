@@ -4,6 +4,8 @@ Only values that differ are written (EEPROM has a limited number of write cycles
 off (the firmware refuses EEPROM writes while torque is on):
 
     Return Delay Time    0 (the factory 500 µs costs half a millisecond per reply)
+    Drive Mode           bit 2 set (time-based profile: `myoarm live` has each goal reached
+                         linearly over its cycle), the other bits kept
     Operating Mode       3, position control
     Max/Min Position Limit   the joint limits in ticks (through to_ticks, so direction applies)
     Shutdown             the profile's factory value (overheating, electrical shock, overload)
@@ -14,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from myoarm.host.bus.sdk import BusError
-from myoarm.host.bus.servos import ArmServos
+from myoarm.host.bus.servos import TIME_BASED_PROFILE, ArmServos
 
 POSITION_MODE = 3
 
@@ -36,7 +38,8 @@ def wanted_values(servos: ArmServos) -> list[list[tuple[str, int]]]:
     for k, prof in enumerate(servos.profiles):
         lo, hi = sorted((lows[k], highs[k]))  # a reversed servo swaps them
         shutdown = prof.item("Shutdown").default
-        out.append([("Return Delay Time", 0), ("Operating Mode", POSITION_MODE),
+        out.append([("Return Delay Time", 0), ("Drive Mode", TIME_BASED_PROFILE),
+                    ("Operating Mode", POSITION_MODE),
                     ("Max Position Limit", hi), ("Min Position Limit", lo),
                     ("Shutdown", shutdown)])
     return out
@@ -49,6 +52,8 @@ def plan_setup(servos: ArmServos) -> list[Change]:
         js = servos.joints[k]
         for item, new in values:
             old = servos.read_item(k, item)
+            if item == "Drive Mode":  # one bit of it; reverse mode and the rest stay
+                new = old | TIME_BASED_PROFILE
             if old != new:
                 changes.append(Change(js.joint, js.servo_id, item, old, new))
     return changes

@@ -16,12 +16,13 @@ import json
 import sys
 from types import ModuleType
 
-from myoarm.bench import bus, estimator, latency, render, sim
+from myoarm.bench import bus, estimator, identify, latency, render, sim
 from myoarm.host.cli.common import HelpFormatter
 
 # NAME → the module implementing it (each imports its heavy parts inside run())
 BENCHES: dict[str, ModuleType] = {
     "estimator": estimator, "sim": sim, "bus": bus, "render": render, "latency": latency,
+    "identify": identify,
 }
 
 

@@ -75,9 +75,9 @@ def add_model_arguments(parser: argparse.ArgumentParser, env: bool = True,
         "--motion",
         metavar="NAME|FILE",
         default=None,
-        help="motion (eq. 25: per-joint start and delta angles, duration): a built-in "
-        "motion's name or a TOML file (default: thesis, T = 1 s; servo-demo is the same "
-        "motion in T = 3 s)",
+        help="motion (eq. 25: per-joint start and delta angles, duration; or a Fourier "
+        "series per joint, kind = \"fourier\"): a built-in motion's name or a TOML file "
+        "(default: thesis, T = 1 s; servo-demo is the same motion in T = 3 s)",
     )
     parser.add_argument(
         "--rate",
@@ -147,11 +147,11 @@ def load_inputs(args: argparse.Namespace) -> Inputs:
 
 def run_estimator(inputs: Inputs, env: Any) -> Any:
     """Sample the motion, run the estimator, return its MuscleStates."""
-    from myoarm.host.dynamics.motion import cosine_motion, sample_times
+    from myoarm.host.dynamics.motion import motion_samples, sample_times
     from myoarm.host.muscles.estimator import estimate
 
     t = sample_times(inputs.motion.duration, inputs.rate)
-    q, qd, qdd = cosine_motion(inputs.motion, t)
+    q, qd, qdd = motion_samples(inputs.motion, t)
     return estimate(inputs.arm, env, t, q, qd, qdd, options=inputs.options)
 
 

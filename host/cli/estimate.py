@@ -47,11 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "estimate",
         help="estimate joint torques and muscle states of a motion; write a CSV",
         description=(
-            "Sample a motion (eq. 25), compute the joint torques by Newton–Euler inverse "
-            "dynamics in an environment, estimate each muscle's activation, fiber and tendon "
-            "length and tendon force (Zajac model, thesis §4.3), and write one CSV row per "
-            "sample. Bad input (unreadable or invalid files, a rate ≤ 0 or not finite, "
-            "angles outside a joint's range) ends with exit status 2 and no output file."
+            "Sample a motion (eq. 25 or a Fourier series), compute the joint torques by "
+            "Newton–Euler inverse dynamics in an environment, estimate each muscle's "
+            "activation, fiber and tendon length and tendon force (Zajac model, thesis §4.3), "
+            "and write one CSV row per sample. Bad input (unreadable or invalid files, a rate "
+            "≤ 0 or not finite, angles outside a joint's range) ends with exit status 2 and no "
+            "output file."
         ),
         epilog=epilog(),
         formatter_class=HelpFormatter,

@@ -39,8 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "window never holds the bus loop up). Keys: 1/2/3 (or A/B/C) the environment the "
             "estimate assumes (the motion does not change), space pause the view, G ghost of "
             "the commanded pose, R reset the camera, Q/Esc close (stops the run, torque off). "
-            "The HUD shows the servos' torque (current × torque per amp) against the inverse-"
-            "dynamics torque of the estimated motion as an RMS % of peak over the last 2 s."
+            "The HUD shows the torque the servos deliver (current × torque per amp, less the "
+            "current offset, friction and rotor inertia of the arm file's [[actuators]] or the "
+            "servos' profiles) against the inverse-dynamics torque of the estimated motion as "
+            "an RMS % of peak over the last 2 s."
         ),
         epilog=(
             "Exit status: 0 completed; 1 stopped by a hardware error or a lost port (the log "
@@ -70,14 +72,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="environment of the arm, for the torque check and the emulator's "
                              "physics (default: B, gravity)")
     parser.add_argument("--motion", metavar="NAME|FILE",
-                        help="eq. 25 motion: a built-in name or a TOML file (default: "
+                        help="motion (eq. 25, or a Fourier series per joint): a built-in "
+                             "name or a TOML file (default: "
                              "servo-demo, the thesis motion slowed to what an XM430-W350 can "
                              "follow)")
     add_estimator_argument(parser)
     parser.add_argument("--rate", metavar="HZ", type=positive_rate, default=200.0,
                         help="cycles per second (default: 200; at most what the bus carries)")
     parser.add_argument("--duration", metavar="S", type=float,
-                        help="play the motion in S seconds (its T in eq. 25; default: the "
+                        help="play the motion in S seconds (its T in eq. 25; a Fourier "
+                             "motion's period scaled to S / periods; default: the "
                              "motion file's); checked against the servos like any motion")
     parser.add_argument("--log", metavar="PATH",
                         help="log file (default: out/live/live-<UTC time>.jsonl)")

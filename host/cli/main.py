@@ -20,6 +20,7 @@ from myoarm.host.cli import (
     estimate,
     export,
     fit_muscles,
+    identify,
     live,
     log,
     paper,
@@ -34,7 +35,7 @@ from myoarm.host.cli.common import PROG, OneLineArgumentParser, one_line
 
 EXIT_USAGE = 2
 SUBCOMMANDS = (demo, estimate, paper, render, live, log, scan, setup_servos, sim, bench, view,
-               replay, configs, fit_muscles, export)
+               replay, configs, fit_muscles, identify, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,6 +1,7 @@
-"""An arm file with new muscle parameters, written from the file it came from: the same tables,
-keys and comments (tomlkit keeps them), each muscle's fitted values set on the muscle itself,
-and a header that says how and from what the file was made."""
+"""An arm file with fitted values, written from the file it came from: the same tables, keys and
+comments (tomlkit keeps them), the fitted values set where they belong (each muscle's on the
+muscle, each link's inertial data on the link, the servos' figures in [[actuators]]), and a
+header that says how and from what the file was made."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import hashlib
 import tomlkit
 from tomlkit.items import Table
 
+from myoarm.host.model.arm import Arm
 from myoarm.host.muscles.fitting import FittedMuscle
 
 HEADER_MARK = "# Fitted by `myoarm fit-muscles`"
+IDENTIFIED_MARK = "# Identified by `myoarm identify`"
+_HEADER_MARKS = (HEADER_MARK, IDENTIFIED_MARK)
 _FITTED_KEYS = ("optimal_fiber_length_m", "tendon_slack_length_m", "max_isometric_force_n")
 
 
@@ -28,7 +32,7 @@ def _without_old_header(text: str) -> str:
     """A file fitted before keeps its source's text, not the earlier fit's header (the comment
     block on top that starts with HEADER_MARK, up to the first blank line)."""
     lines = text.splitlines(keepends=True)
-    if not lines or not lines[0].startswith(HEADER_MARK):
+    if not lines or not lines[0].startswith(_HEADER_MARKS):
         return text
     n = 0
     while n < len(lines) and lines[n].startswith("#"):
@@ -36,6 +40,57 @@ def _without_old_header(text: str) -> str:
     while n < len(lines) and not lines[n].strip():
         n += 1
     return "".join(lines[n:])
+
+
+def _with_header(doc, name: str, description: str, header: list[str]) -> str:
+    doc["name"] = name
+    doc["description"] = description
+    text = tomlkit.dumps(doc)
+    top = "\n".join(f"# {line}".rstrip() for line in header)
+    return f"{top}\n{text if text.startswith(chr(10)) else chr(10) + text}"
+
+
+def identified_arm_text(source_text: str, arm: Arm, *, name: str, description: str,
+                        header: list[str]) -> str:
+    """The source arm's TOML with `arm`'s links (explicit inertial data where they are not the
+    source's) and its [[actuators]], a new name and description, `header` on top."""
+    doc = tomlkit.parse(_without_old_header(source_text))
+    for table, link in zip(doc["links"], arm.links, strict=True):
+        if link.homogeneous:
+            continue
+        table["mass_kg"] = _number(link.body_mass)
+        for key in ("com_m", "inertia_kgm2", "point_masses"):
+            if key in table:
+                del table[key]
+        if link.body_com is not None:
+            table["com_m"] = _number(link.body_com)
+        if link.body_inertia is not None:
+            table["inertia_kgm2"] = _number(link.body_inertia)
+            table["inertia_kgm2"].comment("about the centre of mass; fitted")
+            table["inertia_kgm2"].trivia.comment_ws = "  "
+        if link.point_masses:
+            points = tomlkit.array()
+            for pm in link.point_masses:
+                entry = tomlkit.inline_table()
+                entry.update({"at_m": _number(pm.at), "mass_kg": _number(pm.mass)})
+                points.append(entry)
+            table["point_masses"] = points
+    if "actuators" in doc:
+        del doc["actuators"]
+    if arm.actuators:
+        tables = tomlkit.aot()
+        for a in arm.actuators:
+            entry = tomlkit.table()
+            entry["joint"] = arm.joints[a.joint].name
+            for key, value in (("rotor_inertia_kgm2", a.rotor_inertia),
+                               ("coulomb_friction_nm", a.coulomb_friction),
+                               ("viscous_friction_nm_s", a.viscous_friction),
+                               ("current_offset_a", a.current_offset)):
+                if value is not None:
+                    entry[key] = _number(value)
+            tables.append(entry)
+        doc["actuators"] = tables
+    return _with_header(doc, name, description, header)
 
 
 def fitted_arm_text(source_text: str, fitted: list[FittedMuscle], *, name: str,
@@ -61,8 +116,4 @@ def fitted_arm_text(source_text: str, fitted: list[FittedMuscle], *, name: str,
         for key in _FITTED_KEYS:
             if key in defaults and all(str(t["name"]) in by_name for t in doc["muscles"]):
                 del defaults[key]
-    doc["name"] = name
-    doc["description"] = description
-    text = tomlkit.dumps(doc)
-    top = "\n".join(f"# {line}".rstrip() for line in header)
-    return f"{top}\n{text if text.startswith(chr(10)) else chr(10) + text}"
+    return _with_header(doc, name, description, header)

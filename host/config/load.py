@@ -11,19 +11,38 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from myoarm.host.config.builtin import builtin_file, builtin_names, resolve
 from myoarm.host.config.schema import (
     REQUIRED_MUSCLE_KEYS,
     ArmSpec,
     AttachmentSpec,
     EnvSpec,
+    FourierMotionSpec,
     JointSpec,
+    LinkSpec,
     MotionSpec,
     PathLike,
     load,
+    read_toml,
+    validate,
 )
+from myoarm.host.dynamics.motion import fourier_angle, fourier_dense_times
 from myoarm.host.errors import ConfigError
-from myoarm.host.model.arm import Arm, Attachment, CosineMotion, Environment, Joint, Link, Muscle
+from myoarm.host.model import Motion
+from myoarm.host.model.arm import (
+    Actuator,
+    Arm,
+    Attachment,
+    CosineMotion,
+    Environment,
+    FourierMotion,
+    Joint,
+    Link,
+    Muscle,
+    PointMass,
+)
 from myoarm.host.muscles.paths import path_geometry, path_length_and_moment_arm
 
 DEFAULT_ARM = builtin_file("arm", "miyabe1997")  # the thesis arm
@@ -59,13 +78,15 @@ def load_arm(path: PathLike = DEFAULT_ARM, *, text: str | None = None) -> Arm:
     joints = tuple(_joint(file, i, j) for i, j in enumerate(spec.joints))
     if all(j.fixed for j in joints):
         raise ConfigError(file, "joints", "at least one moving joint", "all joints fixed")
-    links = tuple(Link(li.name, li.length_m, li.radius_m, li.mass_kg) for li in spec.links)
+    links = tuple(_link(file, i, li) for i, li in enumerate(spec.links))
     muscles = tuple(_muscle(file, spec, k) for k in range(len(spec.muscles)))
+    actuators = _actuators(file, spec, joints)
     arm = Arm(
         name=spec.name,
         joints=joints,
         links=links,
         muscles=muscles,
+        actuators=actuators,
         tip=spec.tip,
         description=spec.description,
         source=file.resolve(),
@@ -83,6 +104,45 @@ def _unique(file: Path, table: str, names: list[str], what: str) -> None:
                 file, key, f"{what} not already used by {table}[{seen[name]}]", repr(name)
             )
         seen[name] = i
+
+
+def _link(file: Path, i: int, li: LinkSpec) -> Link:
+    """A link, its explicit centre of mass and point masses on its length (docs/formats.md)."""
+    at = f"links[{i}]"
+    if li.com_m is not None and li.com_m > li.length_m:
+        raise ConfigError(file, f"{at}.com_m", f"a distance within [0, {li.length_m}] m "
+                          "(the centre of mass lies on the link)", repr(li.com_m))
+    for k, p in enumerate(li.point_masses):
+        if p.at_m > li.length_m:
+            raise ConfigError(file, f"{at}.point_masses[{k}].at_m",
+                              f"a distance within [0, {li.length_m}] m along {li.name}",
+                              repr(p.at_m))
+    if li.mass_kg == 0 and (li.com_m is not None or li.inertia_kgm2 is not None):
+        raise ConfigError(file, f"{at}.mass_kg", "a mass > 0 (the link gives com_m or "
+                          "inertia_kgm2 of its body)", repr(li.mass_kg))
+    points = tuple(PointMass(p.at_m, p.mass_kg) for p in li.point_masses)
+    return Link(li.name, li.length_m, li.radius_m, li.mass_kg, body_com=li.com_m,
+                body_inertia=li.inertia_kgm2, point_masses=points)
+
+
+def _actuators(file: Path, spec: ArmSpec, joints: tuple[Joint, ...]) -> tuple[Actuator, ...]:
+    """[[actuators]]: at most one per moving joint."""
+    names = [j.name for j in joints]
+    moving = [j.name for j in joints if not j.fixed]
+    seen: dict[str, int] = {}
+    out = []
+    for k, a in enumerate(spec.actuators):
+        if a.joint not in moving:
+            why = " (a fixed joint)" if a.joint in names else ""
+            raise ConfigError(file, f"actuators[{k}].joint",
+                              f"a moving joint ({', '.join(moving)})", repr(a.joint) + why)
+        if a.joint in seen:
+            raise ConfigError(file, f"actuators[{k}].joint", "one [[actuators]] entry per "
+                              f"joint (actuators[{seen[a.joint]}] has {a.joint})", repr(a.joint))
+        seen[a.joint] = k
+        out.append(Actuator(names.index(a.joint), a.rotor_inertia_kgm2, a.coulomb_friction_nm,
+                            a.viscous_friction_nm_s, a.current_offset_a))
+    return tuple(out)
 
 
 def _joint(file: Path, i: int, j: JointSpec) -> Joint:
@@ -273,29 +333,27 @@ def load_environments(spec: str) -> tuple[dict[str, Environment], str]:
         envs[name] = load_environment(name)
     return envs, environment_label(spec)
 
-def load_motion(path: PathLike, arm: Arm) -> CosineMotion:
-    """A cosine motion (eq. 25) for exactly the arm's moving joints, in their order, radians."""
-    file, spec = load(resolve("motion", path), MotionSpec)
+MOTION_KINDS = ("cosine", "fourier")
+MAX_HARMONICS = 20
+REST_TOL_DEG = 1e-6  # deg: Σ k·a_k and Σ k²·b_k of a Fourier motion must vanish within this
+
+
+def load_motion(path: PathLike, arm: Arm) -> Motion:
+    """A motion for exactly the arm's moving joints, in their order, radians: eq. 25
+    (`kind = "cosine"`, the default) or a finite Fourier series (`kind = "fourier"`)."""
+    file = Path(resolve("motion", path))
+    data = read_toml(file)
+    kind = data.get("kind", "cosine")
+    if not isinstance(kind, str) or kind not in MOTION_KINDS:
+        raise ConfigError(file, "kind", " or ".join(f'"{k}"' for k in MOTION_KINDS)
+                          + ' (default "cosine")', repr(kind))
+    if kind == "fourier":
+        return _fourier_motion(file, validate(FourierMotionSpec, data, file), arm)
+    spec = validate(MotionSpec, data, file)
     names = arm.joint_names
-    for name in spec.joints:
-        if name not in names:
-            fixed = any(j.name == name for j in arm.joints)
-            raise ConfigError(
-                file,
-                f"joints.{name}",
-                f"a moving joint of arm {arm.name!r} ({', '.join(names)})",
-                f"{'fixed' if fixed else 'unknown'} joint {name!r}",
-            )
+    _motion_joints(file, spec.joints, arm, "start_deg and delta_deg")
     start, delta = [], []
     for name, i in zip(names, arm.moving, strict=True):
-        if name not in spec.joints:
-            raise ConfigError(
-                file,
-                f"joints.{name}",
-                f"a [joints.{name}] table with start_deg and delta_deg "
-                f"(every moving joint of arm {arm.name!r} moves)",
-                "none",
-            )
         jm = spec.joints[name]
         lo, hi = math.degrees(arm.joints[i].lower), math.degrees(arm.joints[i].upper)
         rng = f"{name}'s range [{lo:g}, {hi:g}] deg"
@@ -322,3 +380,85 @@ def load_motion(path: PathLike, arm: Arm) -> CosineMotion:
         description=spec.description,
         source=file.resolve(),
     )
+
+
+def _motion_joints(file: Path, joints: dict[str, Any], arm: Arm, keys: str) -> None:
+    """Every moving joint of `arm` has a [joints.<J>] table (with `keys`), and no other joint."""
+    names = arm.joint_names
+    for name in joints:
+        if name not in names:
+            fixed = any(j.name == name for j in arm.joints)
+            raise ConfigError(
+                file,
+                f"joints.{name}",
+                f"a moving joint of arm {arm.name!r} ({', '.join(names)})",
+                f"{'fixed' if fixed else 'unknown'} joint {name!r}",
+            )
+    for name in names:
+        if name not in joints:
+            raise ConfigError(
+                file,
+                f"joints.{name}",
+                f"a [joints.{name}] table with {keys} "
+                f"(every moving joint of arm {arm.name!r} moves)",
+                "none",
+            )
+
+
+def _fourier_motion(file: Path, spec: FourierMotionSpec, arm: Arm) -> FourierMotion:
+    """A Fourier motion (docs/formats.md, "Motion"): equal harmonic counts, at rest at t = 0
+    (so at every period's end), and inside every joint's range throughout."""
+    names = arm.joint_names
+    _motion_joints(file, spec.joints, arm, "sin_deg and cos_deg")
+    first = None
+    for name in names:
+        jm = spec.joints[name]
+        key = f"joints.{name}"
+        h = len(jm.sin_deg)
+        if len(jm.cos_deg) != h:
+            raise ConfigError(file, f"{key}.cos_deg",
+                              f"as many amplitudes as sin_deg has ({h})", f"{len(jm.cos_deg)}")
+        if not 1 <= h <= MAX_HARMONICS:
+            raise ConfigError(file, f"{key}.sin_deg",
+                              f"1 to {MAX_HARMONICS} harmonics", f"{h} harmonics")
+        if first is None:
+            first = (name, h)
+        elif h != first[1]:
+            raise ConfigError(file, f"{key}.sin_deg",
+                              f"{first[1]} harmonics like joints.{first[0]} (every joint the "
+                              "same)", f"{h} harmonics")
+        ks = range(1, h + 1)
+        # q̇(0) = ω Σ k·a_k and q̈(0) = −ω² Σ k²·b_k, and the same at every period's end
+        v = math.fsum(k * a for k, a in zip(ks, jm.sin_deg, strict=True))
+        if abs(v) > REST_TOL_DEG:
+            raise ConfigError(file, f"{key}.sin_deg",
+                              "Σ k·a_k = 0 (zero velocity at t = 0 and at each period's end)",
+                              f"Σ k·a_k = {v:.9g} deg")
+        acc = math.fsum(k * k * b for k, b in zip(ks, jm.cos_deg, strict=True))
+        if abs(acc) > REST_TOL_DEG:
+            raise ConfigError(file, f"{key}.cos_deg",
+                              "Σ k²·b_k = 0 (zero acceleration at t = 0 and at each period's "
+                              "end)", f"Σ k²·b_k = {acc:.9g} deg")
+    motion = FourierMotion(
+        name=spec.name,
+        period=spec.period_s,
+        periods=spec.periods,
+        offset=tuple(math.radians(spec.joints[n].offset_deg) for n in names),
+        sin=tuple(tuple(math.radians(a) for a in spec.joints[n].sin_deg) for n in names),
+        cos=tuple(tuple(math.radians(b) for b in spec.joints[n].cos_deg) for n in names),
+        description=spec.description,
+        source=file.resolve(),
+    )
+    # the motion repeats: one period, sampled densely, shows every angle it reaches
+    t = fourier_dense_times(motion)
+    q = np.degrees(fourier_angle(t, motion.offset, motion.sin, motion.cos, motion.period))
+    for j, (name, i) in enumerate(zip(names, arm.moving, strict=True)):
+        lo, hi = math.degrees(arm.joints[i].lower), math.degrees(arm.joints[i].upper)
+        for k, bad in ((int(np.argmin(q[:, j])), q[:, j].min() < lo - _ANGLE_TOL),
+                       (int(np.argmax(q[:, j])), q[:, j].max() > hi + _ANGLE_TOL)):
+            if bad:
+                raise ConfigError(
+                    file, f"joints.{name}",
+                    f"a motion within {name}'s range [{lo:g}, {hi:g}] deg",
+                    f"{q[k, j]:.2f} deg at t = {t[k]:.3f} s (and every period after)")
+    return motion

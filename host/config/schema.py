@@ -13,7 +13,7 @@ import re
 import tomllib
 import types
 from pathlib import Path
-from typing import Annotated, Any, TypeVar, Union, get_args, get_origin
+from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -42,11 +42,27 @@ class JointSpec(Spec):
     max_deg: Angle | None = None
 
 
+class PointMassSpec(Spec):
+    at_m: NonNeg
+    mass_kg: Pos
+
+
 class LinkSpec(Spec):
     name: Name
     length_m: Pos
     radius_m: Pos
     mass_kg: NonNeg
+    com_m: NonNeg | None = None
+    inertia_kgm2: Pos | None = None
+    point_masses: list[PointMassSpec] = []
+
+
+class ActuatorSpec(Spec):
+    joint: Name
+    rotor_inertia_kgm2: NonNeg | None = None
+    coulomb_friction_nm: NonNeg | None = None
+    viscous_friction_nm_s: NonNeg | None = None
+    current_offset_a: Num = 0.0
 
 
 class AttachmentSpec(Spec):
@@ -82,6 +98,7 @@ class ArmSpec(Spec):
     links: list[LinkSpec]
     muscle_defaults: MuscleKeys = MuscleKeys()
     muscles: list[MuscleSpec] = []
+    actuators: list[ActuatorSpec] = []
 
 
 class EnvSpec(Spec):
@@ -99,8 +116,26 @@ class JointMotionSpec(Spec):
 class MotionSpec(Spec):
     name: Name
     description: str = ""
+    kind: Literal["cosine"] = "cosine"
     duration_s: Pos
     joints: dict[str, JointMotionSpec]
+
+
+class FourierJointSpec(Spec):
+    offset_deg: Num = 0.0
+    sin_deg: list[Num]  # a_k, harmonic k = 1, 2, …
+    cos_deg: list[Num]  # b_k
+
+
+class FourierMotionSpec(Spec):
+    """A motion file with kind = "fourier": a finite Fourier series per joint."""
+
+    name: Name
+    description: str = ""
+    kind: Literal["fourier"]
+    period_s: Pos
+    periods: Annotated[int, Field(ge=1)] = 1
+    joints: dict[str, FourierJointSpec]
 
 
 # Muscle keys that must end up with a value (from the muscle or from [muscle_defaults]).

@@ -7,12 +7,12 @@ Three torques per joint, on one uniform time grid (the log's rate, log time t):
 - tau_id: the arm's inverse dynamics (myoarm.host.dynamics.rnea) of the measured angles through
   the replay's offline pipeline (myoarm.host.replay.pipeline.offline_motion: uniform resample at
   the log's rate, zero-phase Savitzky–Golay θ, θ̇, θ̈). NaN where the angles have a gap.
-- tau_servo: the servos' own estimate from the logged `cur`: current × the profile's
-  torque_per_amp, or, for a servo without a current sensor (XL430: the log holds Present Load
-  as a fraction of stall torque), load × stall_torque — the same factors as
-  myoarm.host.bus.servos.ArmServos.torque_from_current. It includes the gear friction and the
-  rotor's reflected inertia (armature), which the arm's inverse dynamics does not: it is not
-  expected to match tau_id closely.
+- tau_servo: the torque the servos deliver to the links, from the logged `cur` through the
+  actuator model (docs/method.md §16, eq. I6): current × the profile's torque_per_amp (for a
+  servo without a current sensor, XL430, whose log holds Present Load as a fraction of stall
+  torque: load × stall_torque), less the current offset, the Coulomb and viscous friction and
+  the rotor's reflected inertia × θ̈ — the arm file's [[actuators]] (`myoarm identify` fits
+  them), the servo's profile for what they leave out.
 - tau_true (emulator only): the torque the servos really delivered to the links, from the
   emulator's truth file (`myoarm sim serve --truth FILE`; docs/formats.md, "The emulator's
   truth file"), column tau_arm_<J>, interpolated at host time start_monotonic + t.
@@ -42,16 +42,34 @@ from pathlib import Path
 import numpy as np
 
 from myoarm.firmware_profiles import Profile, load_profile, torque_factors
+from myoarm.host.dynamics.actuator import actuators_of
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.errors import InputError
 from myoarm.host.model.arm import Arm, Environment
-from myoarm.host.recording.filters import resample_uniform, window_length
+from myoarm.host.recording.filters import (
+    interior,
+    lowpass,
+    resample_uniform,
+    smooth_offline,
+    window_length,
+)
 from myoarm.host.recording.metadata import RunMetadata
 from myoarm.host.recording.reader import Log
 from myoarm.host.replay.pipeline import offline_motion
 
 MOTION_PHASE = "motion"
 MEASURED_WITHIN = 0.75  # periods: a grid slot farther than this from every real sample is a gap
+
+# A joint this close to its limit may rest on its stop, which then carries what the servo's
+# current does not show: such samples are left out of the servo figure and of identification.
+STOP_MARGIN_RAD = np.radians(1.0)
+# Near a reversal the sign of the measured θ̇ is uncertain and Coulomb friction flips there:
+# samples slower than this at any joint are left out (the friction model is not at fault).
+MIN_SPEED_RAD_S = 0.1
+# The band the servos' torque is compared with the inverse dynamics in: where the demo motions
+# are (the servo demo's content is below 1 Hz), below the current's ripple.
+BAND_HZ = 2.0
+SETTLE_S = 0.5  # the low-pass's edge transients: left out at each end of a stretch of data
 
 
 # -- the servos' torque -----------------------------------------------------------------------
@@ -132,18 +150,6 @@ def _measured(t_log: np.ndarray, q_log: np.ndarray, t_u: np.ndarray, rate: float
     return ok
 
 
-def _interior(finite: np.ndarray, half: int) -> np.ndarray:
-    """True where finite and at least `half` samples from both ends of its finite run."""
-    n = finite.shape[0]
-    out = np.zeros(n, dtype=bool)
-    padded = np.concatenate([[False], finite, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    for a, b in zip(edges[0::2], edges[1::2], strict=True):
-        if b - a > 2 * half:
-            out[a + half:b - half] = True
-    return out
-
-
 def id_torque_of_log(arm: Arm, env: Environment, log: Log,
                      window_s: float | None = None) -> IdTorque:
     """Inverse dynamics of the measured motion of `log`, on a uniform grid at the log's rate.
@@ -164,7 +170,17 @@ def id_torque_of_log(arm: Arm, env: Environment, log: Log,
     tau = inverse_dynamics(arm, env, q, qd, qdd)
     win = window_length(rate, window_s)
     good = np.isfinite(q).all(axis=1) & _measured(c.t, c.q, t_u, rate)
-    return IdTorque(t_u, q, qd, qdd, tau, _interior(good, win // 2), rate, win)
+    return IdTorque(t_u, q, qd, qdd, tau, interior(good, win // 2), rate, win)
+
+
+def smoothed_current(log: Log, ident: IdTorque) -> np.ndarray:
+    """The logged `cur` on ident's grid through the same zero-phase filter as the angles: the
+    current carries the position controller's fast ripple, which the inverse dynamics of the
+    smoothed angles cannot show; compared at one bandwidth, what remains is the model's."""
+    c = log.cycles
+    t_u, cur_u, _ = resample_uniform(c.t, c.cur, ident.rate_hz)
+    # resample_uniform starts its grid at t[0] with the same rate: the grids are identical
+    return smooth_offline(t_u, cur_u, ident.rate_hz, ident.window / ident.rate_hz)[0]
 
 
 # -- the emulator's truth ---------------------------------------------------------------------
@@ -332,9 +348,8 @@ def crosscheck_log(arm: Arm, env: Environment, log: Log, truth: Truth | None = N
     ident = id_torque_of_log(arm, env, log, window_s)
     c = log.cycles
     profiles = profiles_of_log(log) if profiles is None else list(profiles)
-    _, cur_u, _ = resample_uniform(c.t, c.cur, ident.rate_hz)
-    # resample_uniform starts its grid at t[0] with the same rate: the grids are identical
-    tau_servo = servo_torque(profiles, cur_u)
+    cur_u = smoothed_current(log, ident)
+    tau_servo = actuators_of(arm, profiles).servo_torque(cur_u, ident.qd, ident.qdd)
     k = np.clip(np.searchsorted(c.t, ident.t + 1e-9, side="right") - 1, 0, len(c) - 1)
     motion = c.phase[k] == MOTION_PHASE
     used = ident.trusted & motion
@@ -357,9 +372,22 @@ def crosscheck_log(arm: Arm, env: Environment, log: Log, truth: Truth | None = N
     ref = ident.tau if tau_true is None else tau_true
     joints = tuple(log.joints) if log.joints else tuple(arm.joint_names)
     peak, rs, rsp, rt, rtp = {}, {}, {}, {}, {}
+    with np.errstate(invalid="ignore"):  # NaN angles are not used anyway
+        used &= ((ident.q > arm.lower + STOP_MARGIN_RAD)
+                 & (ident.q < arm.upper - STOP_MARGIN_RAD)).all(axis=1)
+        moving = np.abs(ident.qd) >= MIN_SPEED_RAD_S
+    # the servo figure: both torques through one low-pass on the same stretches of data, away
+    # from the stretches' ends (the filter's transients) and from reversals
+    both = (np.isfinite(ident.tau) & np.isfinite(tau_servo)).all(axis=1)[:, None]
+    id_band = lowpass(np.where(both, ident.tau, np.nan), ident.rate_hz, BAND_HZ)
+    servo_band = lowpass(np.where(both, tau_servo, np.nan), ident.rate_hz, BAND_HZ)
+    moving &= interior(both[:, 0], int(np.ceil(SETTLE_S * ident.rate_hz)))[:, None]
     for j, name in enumerate(joints):
         m = used
-        rs[name], peak[name], rsp[name] = rms_pct(ident.tau[m, j], tau_servo[m, j], ref[m, j])
+        _, peak[name], _ = rms_pct(ident.tau[m, j], ident.tau[m, j], ref[m, j])
+        ms = m & moving[:, j]
+        rs[name], _, _ = rms_pct(id_band[ms, j], servo_band[ms, j], ref[ms, j])
+        rsp[name] = 100.0 * rs[name] / peak[name] if peak[name] > 0 else math.nan
         if tau_true is not None:
             rt[name], _, rtp[name] = rms_pct(ident.tau[m, j], tau_true[m, j], ref[m, j])
     return CrossCheck(joints, ident.t, ident.tau, tau_servo, tau_true, used, motion, peak, rs,

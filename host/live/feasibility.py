@@ -1,7 +1,8 @@
 """Can the servos follow a motion? Checked before anything moves.
 
 Two checks per joint, on the motion sampled at the loop's rate (plus T/2, where eq. 25 peaks
-in speed, and T):
+in speed, and T; a Fourier motion also densely over its first period, 64 samples per period of
+its highest harmonic, since every period repeats it):
 
 - speed: the peak |q̇| against the servo's no-load speed ω0;
 - torque: the inverse-dynamics torque τ(t) of the arm in its environment (myoarm.host.dynamics)
@@ -14,7 +15,8 @@ in speed, and T):
 turns, and turn (1 + m)·|q̇| at no load. The default 25 % covers the optimism of datasheet
 stall figures, a supply below 12 V and the friction the inverse dynamics does not know.
 
-Slowing eq. 25 from T to T' scales q̇ by T/T' and q̈ by (T/T')², so the inertial and
+Slowing eq. 25 from T to T' (or a Fourier motion's period by the same factor,
+host.dynamics.motion.with_duration) scales q̇ by T/T' and q̈ by (T/T')², so the inertial and
 velocity terms of τ shrink as 1/T'² while gravity stays: the gravity torque along the path
 (what an infinitely slow motion needs) is checked separately, and when it alone is beyond the
 stall torque no duration helps (the thesis arm with its 1 kg payload: J1 needs 5.5 N·m to hold
@@ -31,10 +33,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from myoarm.firmware_profiles import Profile
-from myoarm.host.dynamics.motion import cosine_motion, sample_times
+from myoarm.host.dynamics.motion import (
+    fourier_dense_times,
+    motion_samples,
+    sample_times,
+    with_duration,
+)
 from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params
 from myoarm.host.errors import InputError
-from myoarm.host.model.arm import Arm, CosineMotion, Environment
+from myoarm.host.model import Motion
+from myoarm.host.model.arm import Arm, Environment, FourierMotion
 
 DEFAULT_MARGIN = 0.25
 DEFAULT_RATE_HZ = 200.0
@@ -47,7 +55,7 @@ _TOL = 1e-9  # N·m, rad/s: below this a shortfall is rounding, not a problem
 class Feasibility:
     """The outcome of `check_motion`; arrays have one entry per moving joint."""
 
-    motion: CosineMotion
+    motion: Motion
     margin: float
     joints: tuple[str, ...]
     models: tuple[str, ...]
@@ -94,10 +102,22 @@ def _nm(x: float) -> str:
     return f"{x:.2f}" if abs(x) < 0.095 else f"{x:.1f}"
 
 
+def check_times(motion: Motion, rate_hz: float = DEFAULT_RATE_HZ) -> np.ndarray:
+    """The sample times `check_motion` uses, s: the loop's grid from 0 to T, and T; with eq. 25
+    also T/2 (its peak speed), with a Fourier motion its first period densely (the others
+    repeat it)."""
+    T = float(motion.duration)
+    if isinstance(motion, FourierMotion):
+        extra = np.append(fourier_dense_times(motion), T)
+    else:
+        extra = np.array([0.5 * T, T])
+    return np.unique(np.concatenate([sample_times(T, rate_hz), extra]))
+
+
 def check_motion(
     arm: Arm,
     env: Environment,
-    motion: CosineMotion,
+    motion: Motion,
     profiles: Sequence[Profile | str],
     rate_hz: float = DEFAULT_RATE_HZ,
     margin: float = DEFAULT_MARGIN,
@@ -106,9 +126,8 @@ def check_motion(
     if not (math.isfinite(margin) and margin >= 0.0):
         raise ValueError(f"margin must be a finite fraction >= 0, got {margin}")
     profs = _resolve(arm, profiles)
-    T = float(motion.duration)
-    t = np.unique(np.concatenate([sample_times(T, rate_hz), [0.5 * T, T]]))
-    q, qd, qdd = cosine_motion(motion, t)
+    t = check_times(motion, rate_hz)
+    q, qd, qdd = motion_samples(motion, t)
     params = rnea_params(arm, env)
     tau = inverse_dynamics(arm, env, q, qd, qdd, params=params)
     zero = np.zeros_like(q)
@@ -180,16 +199,17 @@ def check_motion(
 def rescale_duration(
     arm: Arm,
     env: Environment,
-    motion: CosineMotion,
+    motion: Motion,
     profiles: Sequence[Profile | str],
     margin: float = DEFAULT_MARGIN,
     rate_hz: float = DEFAULT_RATE_HZ,
     *,
     step: float = DURATION_STEP_S,
     max_duration: float = MAX_DURATION_S,
-) -> CosineMotion:
+) -> Motion:
     """The motion with the shortest duration, a multiple of `step`, that passes `check_motion`
-    with `margin` (it may be shorter than the motion's own). Same start and delta.
+    with `margin` (it may be shorter than the motion's own). Same path: eq. 25's start and
+    delta, or a Fourier motion's amplitudes with its period scaled (with_duration).
 
     Raises MotionInfeasible when gravity alone is beyond a servo (no duration helps) or nothing
     up to `max_duration` passes. Candidates are tried upwards from the speed bound, so the
@@ -206,7 +226,7 @@ def rescale_duration(
     n = max(1, math.ceil(lower / step - 1e-9))
     last = first
     while n * step <= max_duration + 1e-9:
-        candidate = dataclasses.replace(motion, duration=round(n * step, 9))
+        candidate = with_duration(motion, round(n * step, 9))
         last = check_motion(arm, env, candidate, profs, rate_hz, margin)
         if last.ok:
             note = f"slowed to T = {candidate.duration:g} s ({margin:.0%} margin)"
@@ -219,7 +239,7 @@ def rescale_duration(
 def require_feasible(
     arm: Arm,
     env: Environment,
-    motion: CosineMotion,
+    motion: Motion,
     profiles: Sequence[Profile | str],
     rate_hz: float = DEFAULT_RATE_HZ,
     margin: float = DEFAULT_MARGIN,
@@ -233,7 +253,7 @@ def require_feasible(
     if result.static_ok:
         try:
             slower = rescale_duration(arm, env, motion, profiles, margin, rate_hz)
-            hint = (f"slowed to T = {slower.duration:g} s (same start and delta) it passes "
+            hint = (f"slowed to T = {slower.duration:g} s (same path) it passes "
                     f"with the {margin:.0%} margin")
         except MotionInfeasible:
             pass

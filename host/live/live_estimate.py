@@ -10,10 +10,12 @@ the view) and feeds every new cycle to `LiveEstimate.feed`, once per frame. Per 
 - a StreamingEstimator in the shown environment (A, B, C, or the run's own) turns them into
   muscle states; switching environment switches the estimator from the next sample on (the
   motion does not change, the estimate does);
-- the torque cross-check: the servos' torque (current × torque-per-amp, or load × stall torque)
+- the torque cross-check: the torque the servos deliver to the links — current × torque per
+  amp (or load × stall torque) less the current offset, friction and the rotor's inertia, the
+  actuator model of docs/method.md §16 from the arm's [[actuators]] or the servos' profiles —
   against the inverse-dynamics torque of the estimated motion in the shown environment, as a
   running RMS over the last CHECK_WINDOW_S. The ID torque lags the current by the filter's
-  θ̈ lag (shown beside it); the servo torque also carries friction and the rotor's inertia.
+  θ̈ lag (shown beside it).
 
 A sample the estimator cannot take (a joint not seen yet, a filtered angle outside the joint's
 range) leaves the previous state in place and is counted; nothing is invented.
@@ -27,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from myoarm.host.dynamics.actuator import Actuators, actuators_of
 from myoarm.host.errors import InputError
 from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, StreamingEstimator
 from myoarm.host.recording.filters import CausalEstimator
@@ -35,16 +38,16 @@ CHECK_WINDOW_S = 2.0  # running RMS of the torque cross-check over this much of 
 CLIP_RAD = math.radians(0.5)  # filtered angles this far past a joint's stop are put back on it
 
 
-def torque_per_unit(metadata) -> np.ndarray:
-    """N·m per logged `cur` unit per joint from the log's servo models (myoarm.host.crosscheck:
-    torque per amp, or stall torque for servos logging load); NaN without servo models."""
-    from myoarm.firmware_profiles import torque_factors
+def servo_actuators(arm, metadata) -> Actuators | None:
+    """The actuator model (docs/method.md §16) of the log's servos under `arm` — its
+    [[actuators]] over the servo models' profiles; None when the log names no servo models
+    (then there is no cross-check)."""
     from myoarm.host.crosscheck.torque import profiles_of_metadata
 
     try:
-        return torque_factors(profiles_of_metadata(metadata, "the live log"))
+        return actuators_of(arm, profiles_of_metadata(metadata, "the live log"))
     except InputError:  # no servo info: no cross-check
-        return np.full(len(metadata.joints), np.nan)
+        return None
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,7 @@ class LiveEstimate:
     """
 
     def __init__(self, arm, environments: dict, rate_hz: float,
-                 torque_per_unit, options: EstimatorOptions | None = None) -> None:
+                 actuators: Actuators | None, options: EstimatorOptions | None = None) -> None:
         self.arm = arm
         self.names = tuple(environments)
         self.filter = CausalEstimator(rate_hz, dof=arm.dof)
@@ -114,7 +117,7 @@ class LiveEstimate:
         self._estimators = {name: StreamingEstimator(arm, env, options)
                             for name, env in environments.items()}
         self._latest: dict[str, MuscleStates | None] = dict.fromkeys(environments)
-        self._torque_per_unit = np.asarray(torque_per_unit, dtype=float)
+        self._actuators = actuators
         self.checks = {name: RunningRms(arm.dof) for name in environments}
         self.t = math.nan
         self.q = np.full(arm.dof, np.nan)
@@ -155,7 +158,11 @@ class LiveEstimate:
             return
         theta = np.clip(theta, self._lower, self._upper)
         self.q = theta
-        servo_tau = np.asarray(record["cur"], dtype=float) * self._torque_per_unit
+        if self._actuators is None:
+            servo_tau = np.full(self.arm.dof, np.nan)
+        else:  # current less offset, friction and the rotor's inertia (eq. I6)
+            servo_tau = self._actuators.servo_torque(np.asarray(record["cur"], dtype=float),
+                                                     thetad, thetadd)
         name = self.active
         est = self._estimators[name]
         try:

@@ -24,13 +24,16 @@ import numpy as np
 
 from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
 from myoarm.host.bus.servos import ArmServos
-from myoarm.host.dynamics.motion import cosine_motion
-from myoarm.host.model.arm import CosineMotion
+from myoarm.host.dynamics.motion import motion_samples
+from myoarm.host.model import Motion
 
 SPIN_S = 4e-4  # the last stretch before a deadline is spun, not slept: sleep() wakes late
 STALL_S = 1e-3  # wall time a cycle may lose without running before it counts as a stall
 SOFT_START_SPEED_FRACTION = 0.15  # of the slowest servo's no-load speed
 MIN_SOFT_START_S = 1.0
+# A joint resting on its stop reads up to a few ticks past the limit (quantisation, sensor
+# noise): the soft start begins from the limit then. Farther out is refused.
+START_SLACK_RAD = math.radians(0.5)
 
 
 class Terminated(Exception):
@@ -98,6 +101,14 @@ class LiveResult:
         }
 
 
+def _start_pose(servos: ArmServos, q: np.ndarray) -> np.ndarray:
+    """The measured start pose, put back on a limit it overshoots by at most START_SLACK_RAD."""
+    lower = np.array([j.lower for j in servos.hardware.joints])
+    upper = np.array([j.upper for j in servos.hardware.joints])
+    near = (q >= lower - START_SLACK_RAD) & (q <= upper + START_SLACK_RAD)
+    return np.where(near, np.clip(q, lower, upper), q)
+
+
 def soft_start_duration(servos: ArmServos, q_from: np.ndarray, q_to: np.ndarray) -> float:
     """Long enough to reach the start pose at a gentle fraction of the no-load speed."""
     speed = SOFT_START_SPEED_FRACTION * min(p.motor.no_load_speed for p in servos.profiles)
@@ -111,7 +122,7 @@ class _Plan:
 
     PHASES = ("start", "motion", "hold")
 
-    def __init__(self, motion: CosineMotion, q_now: np.ndarray, soft_s: float,
+    def __init__(self, motion: Motion, q_now: np.ndarray, soft_s: float,
                  duration_s: float, hold_s: float, period: float) -> None:
         self.end_s = soft_s + duration_s + hold_s
         t = np.arange(int(math.floor(self.end_s / period)) + 1) * period
@@ -120,7 +131,7 @@ class _Plan:
         s = np.clip(t / soft_s, 0.0, 1.0)
         ramp = q_now + (s * s * (3.0 - 2.0 * s))[:, None] * (start - q_now)  # smoothstep
         tm = np.clip(t - soft_s, 0.0, duration_s)
-        played, _, _ = cosine_motion(motion, tm)
+        played, _, _ = motion_samples(motion, tm)
         self.q = np.where((t < soft_s)[:, None], ramp, played)
         self.phase = np.where(t < soft_s, 0, np.where(t - soft_s <= duration_s, 1, 2))
 
@@ -160,7 +171,7 @@ class StopRequest(threading.Event):
         self.set()
 
 
-def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions = LiveOptions(),
+def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = LiveOptions(),
              on_cycle=None, stop: threading.Event | None = None) -> LiveResult:
     """Play `motion` on `servos` (connected), logging every cycle to `log` (a LogWriter).
 
@@ -182,7 +193,8 @@ def run_live(servos: ArmServos, motion: CosineMotion, log, options: LiveOptions 
                      if m]
             raise BusError(f"could not read the start pose of {', '.join(names)}: no reply "
                            "within 0.2 s")
-        plan = _Plan(motion, first.q, soft_start_duration(servos, first.q, motion.start),
+        q_from = _start_pose(servos, first.q)
+        plan = _Plan(motion, q_from, soft_start_duration(servos, q_from, motion.start),
                      motion.duration, options.hold_s, period)
         payloads = servos.goal_packets(plan.q)  # every pose checked and encoded before torque
         if stop is not None and stop.is_set():

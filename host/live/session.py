@@ -15,9 +15,11 @@ from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.config import builtin_file, load_arm, load_environment, load_motion
 from myoarm.host.config.hardware import Hardware, load_hardware, sim_hardware
+from myoarm.host.dynamics.motion import motion_range, with_duration
 from myoarm.host.errors import InputError
 from myoarm.host.live.feasibility import require_feasible
 from myoarm.host.live.loop import LiveOptions, LiveResult, run_live
+from myoarm.host.model import Motion
 from myoarm.host.recording.log import LogWriter, software_version
 from myoarm.host.recording.metadata import (
     ConfigRecord,
@@ -107,14 +109,14 @@ def _metadata(arm, env, motion, hardware, connect_report, request, baud) -> RunM
     )
 
 
-def _check_limits(hardware: Hardware, motion) -> None:
-    """Refuse a motion that leaves a joint's commanded range, before the bus is opened.
-    Eq. 25 is monotonic from its start to start + delta, so the ends are its extremes."""
+def _check_limits(hardware: Hardware, motion: Motion) -> None:
+    """Refuse a motion that leaves a joint's commanded range, before the bus is opened
+    (motion_range: eq. 25's two ends, a Fourier series sampled densely)."""
     import math
 
-    for j, (start, delta) in zip(hardware.joints, zip(motion.start, motion.delta, strict=True),
-                                 strict=True):
-        for angle in (start, start + delta):
+    lows, highs = motion_range(motion)
+    for j, lo, hi in zip(hardware.joints, lows, highs, strict=True):
+        for angle in (float(lo), float(hi)):
             if not j.lower - 1e-9 <= angle <= j.upper + 1e-9:
                 raise InputError(
                     f"{motion.source or motion.name}: {j.joint} goes to {math.degrees(angle):.1f}°,"
@@ -134,7 +136,7 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
     if request.duration_s is not None:  # the same motion, stretched or squeezed to S seconds
         if not request.duration_s > 0:
             raise InputError(f"--duration: expected seconds > 0, got {request.duration_s}")
-        motion = dataclasses.replace(motion, duration=float(request.duration_s))
+        motion = with_duration(motion, float(request.duration_s))
     if request.hardware:
         hardware = load_hardware(request.hardware, arm)
     else:
@@ -161,6 +163,8 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
         report = servos.connect()
         for warning in report.warnings:
             print(f"warning: {warning}", file=out)
+        for note in servos.interpolate_goals(1.0 / request.rate_hz):
+            print(f"note: {note}", file=out)
         print(f"{bus.kind} bus {bus.path} at {baud} bit/s: "
               + ", ".join(f"{j.joint} = ID {j.servo_id} {j.model}" for j in hardware.joints),
               file=out, flush=True)

@@ -105,7 +105,7 @@ def _warm_up(surface, scene, args) -> None:
     from myoarm.host.render.live_view import LiveView
 
     arm = load_arm(builtin_file("arm", "servo-arm"))
-    estimate = LiveEstimate(arm, {"B": load_environment("B")}, 200.0, np.full(arm.dof, np.nan))
+    estimate = LiveEstimate(arm, {"B": load_environment("B")}, 200.0, None)
     mid = 0.5 * (np.asarray(arm.lower) + np.asarray(arm.upper))
     for k in range(3):
         estimate.feed({"t": 0.005 * k, "q": mid.tolist(), "qd": [0.0] * arm.dof,
@@ -122,7 +122,7 @@ def _warm_up(surface, scene, args) -> None:
 
 
 def main(argv=None) -> int:
-    from myoarm.host.live.live_estimate import LiveEstimate, torque_per_unit
+    from myoarm.host.live.live_estimate import LiveEstimate, servo_actuators
     from myoarm.host.muscles.estimator import EstimatorOptions
     from myoarm.host.recording.follower import LogFollower
 
@@ -176,7 +176,8 @@ def main(argv=None) -> int:
         meta = follower.metadata
         arm, envs, own = _view_inputs(meta)
         estimate = LiveEstimate(arm, envs, float(meta.rate_hz or 200.0),
-                                torque_per_unit(meta), EstimatorOptions(estimator=args.estimator))
+                                servo_actuators(arm, meta),
+                                EstimatorOptions(estimator=args.estimator))
         for record in pending:  # lines that came with the header
             estimate.feed(record)
         origin = float(meta.start_monotonic)

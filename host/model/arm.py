@@ -40,28 +40,75 @@ class Joint:
 
 
 @dataclass(frozen=True)
+class PointMass:
+    """A small body fixed on a link's axis, e.g. a servo at the elbow (docs/method.md §16)."""
+
+    at: float  # m from the link's proximal joint along its axis
+    mass: float  # kg
+
+
+@dataclass(frozen=True)
 class Link:
-    """A homogeneous solid cylinder (docs/method.md §2): its mass includes the muscles on it."""
+    """A link's body plus point masses on its axis (docs/method.md §2, §16).
+
+    The body is the thesis's homogeneous solid cylinder unless the arm file gives its centre of
+    mass (`body_com`) or its inertia (`body_inertia`); its mass includes the muscles on it.
+    `mass`, `com` and `inertia_transverse` are those of the whole link (body and point masses),
+    the figures inverse dynamics uses."""
 
     name: str
     length: float  # m, J_i to J_{i+1}
     radius: float  # m
-    mass: float  # kg
+    body_mass: float  # kg
+    body_com: float | None = None  # m from J_i along the axis; None: length/2
+    body_inertia: float | None = None  # kg m², about the body's COM and the joint axis;
+    #                                    None: the cylinder's m(3r² + l²)/12
+    point_masses: tuple[PointMass, ...] = ()
+
+    @property
+    def homogeneous(self) -> bool:
+        """True for the thesis's plain cylinder (no explicit inertial data, no point mass)."""
+        return self.body_com is None and self.body_inertia is None and not self.point_masses
+
+    @property
+    def mass(self) -> float:
+        """Mass of the whole link, kg."""
+        return self.body_mass + sum(p.mass for p in self.point_masses)
+
+    @property
+    def first_moment(self) -> float:
+        """m·c of the whole link about its proximal joint, kg m."""
+        body_c = 0.5 * self.length if self.body_com is None else self.body_com
+        return self.body_mass * body_c + sum(p.mass * p.at for p in self.point_masses)
+
+    @property
+    def inertia_about_joint(self) -> float:
+        """Moment of inertia of the whole link about its proximal joint's axis, kg m²."""
+        body_c = 0.5 * self.length if self.body_com is None else self.body_com
+        body_i = self.body_inertia
+        if body_i is None:
+            body_i = self.body_mass * (3.0 * self.radius**2 + self.length**2) / 12.0
+        points = sum(p.mass * p.at**2 for p in self.point_masses)
+        return body_i + self.body_mass * body_c**2 + points
 
     @property
     def com(self) -> float:
-        """Distance of the centre of mass from the proximal joint, m."""
-        return 0.5 * self.length
+        """Distance of the whole link's centre of mass from the proximal joint, m (the middle
+        of a massless link)."""
+        m = self.mass
+        return self.first_moment / m if m > 0 else 0.5 * self.length
 
     @property
     def inertia_transverse(self) -> float:
-        """Moment of inertia about a transverse axis through the COM, kg m² (docs/method.md §4)."""
-        return self.mass * (3.0 * self.radius**2 + self.length**2) / 12.0
+        """Moment of inertia of the whole link about a transverse axis through its COM, kg m²
+        (docs/method.md §4; §16 with point masses or explicit data)."""
+        return self.inertia_about_joint - self.mass * self.com**2
 
     @property
     def inertia_axial(self) -> float:
-        """Moment of inertia about the link axis, kg m² (docs/method.md §4)."""
-        return 0.5 * self.mass * self.radius**2
+        """Moment of inertia about the link axis, kg m² (the body as a cylinder; point masses
+        on the axis add none). Planar motion never needs it; exports do."""
+        return 0.5 * self.body_mass * self.radius**2
 
 
 @dataclass(frozen=True)
@@ -98,11 +145,25 @@ class Muscle:
 
 
 @dataclass(frozen=True)
+class Actuator:
+    """What a joint's servo adds between its current and the link (docs/method.md §16): the
+    rotor's reflected inertia, the gear's friction and the current sensor's offset. None keeps
+    the servo model's figure (its firmware profile)."""
+
+    joint: int  # index of the moving joint in Arm.joints
+    rotor_inertia: float | None = None  # kg m²
+    coulomb_friction: float | None = None  # N·m, as seen in torque_per_amp × current
+    viscous_friction: float | None = None  # N·m·s/rad
+    current_offset: float = 0.0  # A, read at zero torque
+
+
+@dataclass(frozen=True)
 class Arm:
     name: str
     joints: tuple[Joint, ...]
     links: tuple[Link, ...]
     muscles: tuple[Muscle, ...]
+    actuators: tuple[Actuator, ...] = ()
     tip: str = "tip"
     description: str = ""
     source: Path | None = field(default=None, compare=False)
@@ -145,6 +206,13 @@ class Arm:
         out[..., list(self.moving)] = q
         return out
 
+    def actuator(self, joint: int) -> Actuator:
+        """The actuator entry of joint index `joint` (an empty one when the file has none)."""
+        for a in self.actuators:
+            if a.joint == joint:
+                return a
+        return Actuator(joint)
+
     def dof_index(self, joint: int) -> int:
         """Position of joint index `joint` among the moving joints."""
         return self.moving.index(joint)
@@ -171,3 +239,33 @@ class CosineMotion:
     delta: tuple[float, ...]  # Δθ_i, rad
     description: str = ""
     source: Path | None = field(default=None, compare=False)
+
+
+@dataclass(frozen=True)
+class FourierMotion:
+    """A finite Fourier series per moving joint (Swevers et al. 1997), repeated `periods` times:
+    q_j(t) = offset_j + Σ_k [a_jk sin(kωt) + b_jk cos(kωt)], k = 1…H, ω = 2π / period."""
+
+    name: str
+    period: float  # T_f, s: the base period
+    periods: int  # how many times the period is played
+    offset: tuple[float, ...]  # q_j offset, rad, per moving joint
+    sin: tuple[tuple[float, ...], ...]  # a_jk, rad: per joint, per harmonic k = 1…H
+    cos: tuple[tuple[float, ...], ...]  # b_jk, rad
+    description: str = ""
+    source: Path | None = field(default=None, compare=False)
+
+    @property
+    def duration(self) -> float:
+        """The whole motion, s: period · periods."""
+        return float(self.period) * int(self.periods)
+
+    @property
+    def harmonics(self) -> int:
+        """H, the number of harmonics (the same for every joint)."""
+        return max((len(b) for b in self.cos), default=0)
+
+    @property
+    def start(self) -> tuple[float, ...]:
+        """The pose at t = 0, rad: offset_j + Σ_k b_jk."""
+        return tuple(float(o) + math.fsum(b) for o, b in zip(self.offset, self.cos, strict=True))

@@ -229,3 +229,38 @@ def measure_lag(rate_hz: float, freq_hz: float = 2.0, duration_s: float = 5.0, *
         phase = (phase + math.pi) % (2 * math.pi) - math.pi
         lags.append(-phase / w)
     return lags[0], lags[1], lags[2]
+
+
+def lowpass(x, rate_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
+    """Zero-phase Butterworth low-pass (sosfiltfilt) of uniform samples x (M,) or (M, dof), on
+    each contiguous finite segment of each column; segments too short to pad stay as they are
+    (NaN stays NaN). Identification filters its data and the compared torques with it, on both
+    sides alike (docs/method.md §16)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    rate = _check_rate(rate_hz)
+    if not 0.0 < cutoff_hz < 0.5 * rate:
+        raise InputError(f"low-pass cutoff {cutoff_hz:g} Hz must be inside (0, {0.5 * rate:g}) Hz")
+    sos = butter(order, cutoff_hz, fs=rate, output="sos")
+    x = np.asarray(x, dtype=float)
+    one_d = x.ndim == 1
+    cols = x[:, None] if one_d else x
+    out = cols.copy()
+    pad = 3 * (2 * len(sos) + 1)
+    for j in range(cols.shape[1]):
+        for a, b in _segments(np.isfinite(cols[:, j])):
+            if b - a > pad:
+                out[a:b, j] = sosfiltfilt(sos, cols[a:b, j])
+    return out[:, 0] if one_d else out
+
+
+def interior(finite: np.ndarray, half: int) -> np.ndarray:
+    """True where `finite` and at least `half` samples from both ends of its run of True."""
+    n = finite.shape[0]
+    out = np.zeros(n, dtype=bool)
+    padded = np.concatenate([[False], finite, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    for a, b in zip(edges[0::2], edges[1::2], strict=True):
+        if b - a > 2 * half:
+            out[a + half:b - half] = True
+    return out

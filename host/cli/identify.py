@@ -1,0 +1,126 @@
+"""`myoarm identify`: the arm's dynamics and its servos' figures from logged runs
+(docs/method.md §16)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import textwrap
+from pathlib import Path
+
+from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file, refuse_existing
+
+DESCRIPTION = """\
+Fit the arm's inertial parameters and each servo's actuator figures to logged runs (`myoarm
+live --log`; play `--motion identify`, an excitation motion, for good estimates). From the
+measured angles (smoothed zero-phase: θ, θ̇, θ̈) and the logged current of the motion-phase
+samples clear of the joints' stops, weighted least squares on the arm's base parameters — the
+combinations of link masses, first moments and inertias the joint torques determine (e.g.
+J_L1 + l1²·m_L2) — and, per servo, rotor inertia (kg m²), Coulomb friction as the current
+shows it (N·m), viscous friction (N·m·s/rad) and current offset (A). The result is made
+physically consistent (positive masses, centres of mass on the links, positive inertias); what
+the data cannot see stays at the nominal arm's value. Method: docs/method.md §16.
+
+The output is an arm file like the nominal one — same tables, muscles and comments — with
+explicit inertial data on each link (mass_kg, com_m, inertia_kgm2; point masses folded in),
+an [[actuators]] entry per moving joint, and a header naming the logs. Use it with --arm in
+replay, live, estimate and the emulator. --report DIR adds identify.json (estimates, standard
+errors, condition number) and current.png (measured against predicted current).
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "identify", help="fit the arm's inertial and servo parameters to logged runs",
+        description=DESCRIPTION, formatter_class=HelpFormatter,
+        epilog=f"example: {PROG} live --motion identify --log id.jsonl --no-view && "
+               f"{PROG} identify id.jsonl --arm servo-arm --out my-arm.toml --report id-report")
+    parser.add_argument("logs", metavar="LOG", nargs="+", type=Path,
+                        help="live logs (JSON lines) recorded with this arm's servos")
+    parser.add_argument("--arm", metavar="NAME|FILE", required=True,
+                        help="the nominal arm: its geometry, muscles and the values the data "
+                             "cannot determine (a built-in name or a TOML file)")
+    parser.add_argument("--out", metavar="FILE", type=Path, required=True,
+                        help="the fitted arm file to write (not an input; an existing file "
+                             "only with --force)")
+    parser.add_argument("--report", metavar="DIR", type=Path,
+                        help="also write identify.json and current.png into DIR")
+    parser.add_argument("--name", metavar="NAME",
+                        help="the fitted arm's name (default: the nominal's name + "
+                             "'-identified')")
+    parser.add_argument("--force", action="store_true", help="replace an existing --out")
+    parser.set_defaults(func=run)
+
+
+def _header(arm, source_text: str, logs: list[Path], ident) -> list[str]:
+    from myoarm.host.config.arm_writer import IDENTIFIED_MARK, source_digest
+    from myoarm.host.recording.log import software_version
+
+    version = software_version()["myoarm"] or "unknown"
+    today = dt.datetime.now(dt.UTC).date().isoformat()
+    text = (f"{IDENTIFIED_MARK[2:]} (myoarm {version}) on {today} from the arm {arm.name!r} "
+            f"(source sha256 {source_digest(source_text)}) and {ident.samples} samples of "
+            f"{len(logs)} log{'s' if len(logs) != 1 else ''}: link inertial data and servo "
+            "figures fitted to the logged current (docs/method.md §16); condition number "
+            f"{ident.condition:.1f}.")
+    lines = textwrap.wrap(text, 96, break_on_hyphens=False)
+    lines += [f"Log: {p}" for p in logs]
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    from myoarm.host.config import load_arm, resolve
+    from myoarm.host.config.arm_writer import identified_arm_text
+    from myoarm.host.errors import InputError
+    from myoarm.host.identify.fit import identify
+    from myoarm.host.identify.report import fit_quality, write_report
+    from myoarm.host.identify.runs import run_of_log
+    from myoarm.host.io.atomic import atomic_write
+
+    source = resolve("arm", args.arm)
+    nominal = load_arm(source)
+    check_output_file(args.out)
+    inputs = [source, *args.logs]
+    for path in inputs:
+        if args.out.exists() and path.exists() and args.out.resolve() == path.resolve():
+            raise InputError(f"--out {args.out}: that is an input (not overwriting it)")
+    refuse_existing(args.out, args.force)
+    runs = [run_of_log(nominal, path) for path in args.logs]
+    ident = identify(nominal, runs)
+    name = args.name or f"{nominal.name}-identified"
+    text = identified_arm_text(
+        source.read_text(encoding="utf-8"), ident.arm, name=name,
+        description=f"{nominal.description} Inertial data and servo figures identified by "
+                    "myoarm identify.".strip(),
+        header=_header(nominal, source.read_text(encoding="utf-8"), args.logs, ident))
+    load_arm(args.out, text=text)  # the output is a valid arm file, or nothing is written
+    with atomic_write(args.out) as fh:
+        fh.write(text)
+    _print_table(ident, fit_quality(ident))
+    if args.report is not None:
+        for path in write_report(ident, args.report, args.out):
+            print(f"wrote {path}")
+    print(f"wrote {args.out} (arm {name!r}); use it with --arm {args.out}")
+    return 0
+
+
+def _print_table(ident, quality) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from myoarm.host.identify.fit import parameter_table
+
+    table = Table(title=f"identified from {ident.samples} samples (condition number "
+                        f"{ident.condition:.1f})", title_justify="left")
+    for column in ("parameter", "unit", "nominal", "fitted", "± s.e."):
+        table.add_column(column, justify="left" if column == "parameter" else "right")
+    for row in parameter_table(ident):
+        se = "held" if row["held"] else f"{row['standard_error']:.2g}"
+        table.add_row(row["parameter"], row["unit"], f"{row['nominal']:.5g}",
+                      f"{row['fitted']:.5g}", se)
+    console = Console(soft_wrap=False, width=120)
+    console.print(table)
+    fit = "  ".join(f"{j} {p:.1f} %" for j, p in quality.items())
+    console.print(f"measured vs predicted current, RMS of peak: {fit}"
+                  + ("  (estimate projected onto physically consistent values)"
+                     if ident.projected else ""))

@@ -1,0 +1,53 @@
+"""Identification end to end (docs/method.md §16), as `myoarm bench identify` runs it: an
+emulator serves an arm unlike the nominal one (`myoarm sim serve --arm TRUE.toml`), `myoarm
+live` plays identify.toml on it with the nominal arm through the serial SDK, identification fits
+an arm to the log, and the servo-demo motion played with the fitted arm is checked against the
+emulator's truth and the servos' current."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from myoarm.bench.identify import TARGET_BASE_PCT, TARGET_SERVO_PCT, TARGET_TRUE_PCT, measure
+from myoarm.host.config import load_arm, load_motion
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("point_kg", "forearm_kg"), [(0.082, 0.35), (0.15, 0.30)])
+def test_identified_arm_meets_the_targets(tmp_path, point_kg, forearm_kg):
+    r = measure(tmp_path, point_kg, forearm_kg)
+    assert (tmp_path / "report" / "current.png").stat().st_size > 10_000
+    # the fitted base parameters within 5 % of the true arm's
+    assert r["base_error_max_pct"] <= TARGET_BASE_PCT, r
+    for j in ("J1", "J2"):
+        # inverse dynamics of the fitted arm against the emulator's truth, and better than the
+        # nominal arm's
+        assert r["rms_true_pct_fitted"][j] <= TARGET_TRUE_PCT, r
+        assert r["rms_true_pct_fitted"][j] < r["rms_true_pct_nominal"][j], r
+        # the servos' torque through the fitted actuator model against the inverse dynamics
+        assert r["rms_servo_pct_fitted"][j] <= TARGET_SERVO_PCT, r
+
+
+def test_identify_on_the_command_line_writes_the_arm_and_the_report(tmp_path):
+    """`myoarm identify` on the log of a short run (bench identify's chain is the long one)."""
+    cli = [sys.executable, "-m", "myoarm.host.cli.main"]
+    short = tmp_path / "short.toml"  # identify.toml's period, four times instead of ten
+    short.write_text(Path(load_motion("identify", load_arm("servo-arm")).source).read_text()
+                     .replace("periods = 10", "periods = 4"))
+    run = subprocess.run([*cli, "live", "--sim", "--no-view", "--motion", str(short),
+                          "--log", str(tmp_path / "id.jsonl")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    run = subprocess.run([*cli, "identify", str(tmp_path / "id.jsonl"), "--arm", "servo-arm",
+                          "--out", str(tmp_path / "fit.toml"), "--report",
+                          str(tmp_path / "rep")], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "condition number" in run.stdout and "J_L1 + 0.04·m_L2" in run.stdout
+    text = (tmp_path / "fit.toml").read_text()
+    assert text.startswith("# Identified by `myoarm identify`")
+    assert f"# Log: {tmp_path / 'id.jsonl'}" in text and "[[actuators]]" in text
+    assert (tmp_path / "rep" / "identify.json").stat().st_size > 500
