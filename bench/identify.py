@@ -7,12 +7,15 @@ friction and a current offset than its profile. Against it, through the serial S
 servos: `myoarm live` plays identify.toml with the nominal arm, `myoarm identify` fits an arm
 to that log, and `myoarm live` plays servo-demo with the fitted arm. The cross-check of that
 last run gives the figures, for the fitted arm and, in the same run, the anchors: the nominal
-arm (what the figures were before) and the true arm file itself (the measurement's floor).
+arm with the current taken as torque alone (k · current, what the cross-check did before the
+actuator model) and with the profiles' actuator figures, and the true arm file itself (the
+measurement's floor).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import io
 import tempfile
 from pathlib import Path
@@ -64,6 +67,7 @@ def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7) -> 
     from myoarm.host.identify.report import write_report
     from myoarm.host.identify.runs import run_of_log
     from myoarm.host.live.session import LiveRequest, run_session
+    from myoarm.host.model.arm import Actuator
     from myoarm.host.recording.reader import read_log
     from myoarm.sim.process import SimProcess
 
@@ -93,11 +97,14 @@ def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7) -> 
                 raise RuntimeError(f"the {motion} run stopped: {outcome.result.stopped_by}")
     env = load_environment("B")
     log = read_log(folder / "demo.jsonl")
-    checks = {}
-    for label, path in (("fitted", fitted_path), ("nominal", nominal.source),
-                        ("true", true_path)):
-        arm = load_arm(path)
-        checks[label] = crosscheck_log(arm, env, log, read_truth(truth_path, arm))
+    # the anchors: the nominal arm with the profiles' actuator figures, the nominal arm with
+    # the current taken as torque alone (k · current, no actuator model), the served file
+    bare = dataclasses.replace(nominal, actuators=tuple(
+        Actuator(j, 0.0, 0.0, 0.0, 0.0) for j in nominal.moving))
+    arms = {"fitted": load_arm(fitted_path), "nominal": nominal, "bare": bare,
+            "true": load_arm(true_path)}
+    checks = {label: crosscheck_log(arm, env, log, read_truth(truth_path, arm))
+              for label, arm in arms.items()}
     want = ident.base.of(standard_parameters(load_arm(true_path)))
     got = ident.base.of(standard_parameters(load_arm(fitted_path)))
     base_err = 100.0 * (got / want - 1.0)
@@ -128,12 +135,12 @@ def run(args: argparse.Namespace, console: Any) -> dict[str, Any]:
                         f"{args.forearm_kg:g} kg forearm; servo-demo with the fitted arm",
                   title_justify="left")
     table.add_column("% RMS of peak")
-    for label in ("nominal", "fitted", "true (floor)"):
+    for label in ("nominal k·i", "nominal", "fitted", "true (floor)"):
         table.add_column(label, justify="right")
-    for kind, what in (("true", "ID vs the emulator's truth"), ("servo", "servo torque vs ID")):
+    for kind, what in (("true", "ID vs truth"), ("servo", "servo vs ID")):
         for j in joints:
             table.add_row(f"{what}, {j}", *(f"{result[f'rms_{kind}_pct_{k}'][j]:.1f}"
-                                            for k in ("nominal", "fitted", "true")))
+                                            for k in ("bare", "nominal", "fitted", "true")))
     console.print(table)
     console.print("fitted base parameters vs the true arm's: " + ", ".join(
         f"{n} {e:+.1f} %" for n, e in zip(result["base_parameters"], result["base_error_pct"],
