@@ -312,3 +312,36 @@ def test_identify_help_explains_units_and_output():
     for words in ("kg m²", "N·m·s/rad", "--report DIR", "identify.json", "current.png",
                   "[[actuators]]"):
         assert words in " ".join(run.stdout.split()), words
+
+
+# -- the emulator's servos ----------------------------------------------------------------------
+
+
+def test_the_emulator_takes_a_servos_figures_from_the_arm_file():
+    """[[actuators]]: the Coulomb figure is split into the profile's no-load current first and
+    gear friction for the rest; the offset shows in Present Current even with torque off."""
+    from myoarm.sim import motor as mo
+
+    kt = XM.motor.torque_per_amp
+    no_load = kt * XM.motor.no_load_current
+    p = mo.servo_params(XM, 1, 2048, 1, mo.ActuatorOverride(0.02, 0.5, 0.03, 0.01))
+    assert p[mo.P_ARMATURE] == 0.02 and p[mo.P_VISCOUS] == 0.03
+    assert p[mo.P_COULOMB] == pytest.approx(0.5 - no_load)
+    assert p[mo.P_I_NL] == XM.motor.no_load_current
+    low = mo.servo_params(XM, 1, 2048, 1, mo.ActuatorOverride(coulomb_friction=0.2))
+    assert low[mo.P_COULOMB] == 0.0 and low[mo.P_I_NL] == pytest.approx(0.2 / kt)
+    plain = mo.servo_params(XM, 1, 2048, 1)
+    assert plain[mo.P_COULOMB] == XM.motor.coulomb_friction
+    assert plain[mo.P_ARMATURE] == XM.motor.rotor_inertia
+
+    from myoarm.sim.interface import MotorCommand
+    from myoarm.sim.motor import SensorNoise
+    from myoarm.sim.plant import Plant
+
+    plant = Plant(true_arm(), ENVS["A"], [(XM, 0), (XM, 1)], noise=SensorNoise(0, 0, 0))
+    off = MotorCommand(False, 3, 0, 2048, 0, 0, 885, 800, 0, 0, 100, 1920, 0, 0, 0, 0, 885,
+                       1193, 1023, 0, 4095, 0)
+    for _ in range(40):  # the sensed value settles through its 2 ms filter
+        readings = plant.step([off, off])
+    unit = XM.item("Present Current").si_factor
+    assert [r.current for r in readings] == [0, round(0.01 / unit)]

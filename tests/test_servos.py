@@ -315,6 +315,21 @@ def test_set_profile(servos):
         servos.set_profile(velocity=40000, acceleration=0)
 
 
+def test_goals_are_interpolated_over_the_cycle(servos):
+    """Time-based profile: Drive Mode bit 2 written once (EEPROM, torque off), Profile Velocity
+    the cycle in ms; the other Drive Mode bits stay."""
+    servos.write_item(1, "Drive Mode", 1)  # reverse mode on J2
+    notes = servos.interpolate_goals(0.005)
+    assert len(notes) == 2 and "Drive Mode 1 → 5 (time-based profile, EEPROM)" in notes[1]
+    assert [servos.read_item(k, "Drive Mode") for k in (0, 1)] == [4, 5]
+    assert servos.read_item(0, "Profile Velocity") == 5
+    assert servos.read_item(1, "Profile Acceleration") == 0
+    assert servos.interpolate_goals(0.005) == []  # nothing written the second time
+    for k in (0, 1):
+        servos.write_item(k, "Drive Mode", 0)
+    servos.set_profile(velocity=0, acceleration=0)
+
+
 def test_hardware_errors(bus, servos):
     assert servos.hardware_errors() == {}
     servos.torque(True)

@@ -27,8 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
         description=(
             "Stream the goal positions of a motion to the servos at a fixed rate with one "
-            "sync write per cycle, read present current, velocity and position back every cycle "
-            "(fast sync read where the firmware allows) and log every cycle. Before anything "
+            "sync write per cycle (each goal reached linearly over the cycle: the servos' "
+            "time-based profile, Drive Mode bit 2, set if it is off), read present current, "
+            "velocity and position back every cycle (fast sync read where the firmware allows) "
+            "and log every cycle. Before anything "
             "moves the motion is checked against the servos (peak speed against the no-load "
             "speed, the inverse-dynamics torque against the torque–speed line). The arm first "
             "moves slowly to the start pose, holds the final pose for 1 s, and the torque goes "

@@ -42,8 +42,12 @@ from myoarm.host.dynamics.regressor import (
     standard_parameters,
 )
 from myoarm.host.errors import InputError
-from myoarm.host.identify.base import BaseParameters, base_parameters, independent_columns
-from myoarm.host.identify.base import random_states as _random_states
+from myoarm.host.identify.base import (
+    BaseParameters,
+    base_parameters,
+    independent_columns,
+    random_states,
+)
 from myoarm.host.model.arm import Actuator, Arm, Environment, Link
 from myoarm.host.recording.filters import interior, lowpass
 
@@ -139,7 +143,7 @@ class Identification:
 def _fixed_actuator_columns(arm: Arm, envs, base: BaseParameters, prior: Actuators
                             ) -> np.ndarray:
     """(dof·4,) bool: actuator columns inside the span of the arm's base columns."""
-    q, qd, qdd = _random_states(arm)
+    q, qd, qdd = random_states(arm)
     ws = []
     for env in envs:
         y, _ = joint_torque_regressor(arm, env, q, qd, qdd)

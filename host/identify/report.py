@@ -97,8 +97,10 @@ def plot_current(ident: Identification, path: Path) -> None:
         ax.legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel(f"time (s; runs one after another, each from its first sample used; "
                            f"current through the {BAND_HZ:g} Hz low-pass)")
-    fig.suptitle(f"myoarm identify: {ident.nominal.name} → {ident.arm.name}, "
-                 f"{ident.samples} samples, condition number {ident.condition:.1f}")
+    quality = ", ".join(f"{j} {v:.1f} %" for j, v in fit_quality(ident).items())
+    fig.suptitle(f"myoarm identify: nominal arm {ident.nominal.name!r}, {ident.samples} rows "
+                 f"fitted, condition number {ident.condition:.1f}\nmeasured − predicted, RMS "
+                 f"of peak: {quality}", fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
