@@ -12,8 +12,10 @@ over the step (a zero-order hold, as the real PWM is); back-EMF and friction fol
 the RK stages. Friction at each servo's output: Coulomb · tanh(q̇/0.01 rad/s) + viscous · q̇ —
 smooth, so at rest it is exactly zero and a settled arm carries its weight on the motor alone.
 
-Hard stops at Arm.lower/upper are inelastic: a joint that passes its stop is put back on it and
-the velocity into the stop is removed by a plastic impulse on that joint alone,
+Hard stops at Arm.stop_lower/stop_upper (a margin beyond the joints' ranges, the arm file's
+`stop_margin_deg`) are inelastic, an infinitely stiff contact: a joint that passes its stop
+is put back on it and the velocity into the stop is removed by a plastic impulse on that joint
+alone,
 Δq̇ = λ·M⁻¹e_j with λ chosen so q̇_j = 0 (the other joints keep their momentum).
 
 Servo frame: ticks = zero + s·q·4096/2π (+ Homing Offset), s = direction, negated by Drive
@@ -209,7 +211,7 @@ class Plant:
                                       a.current_offset)
             self._pp[k] = mo.servo_params(s.profile, s.dof, s.zero_ticks, s.direction, own)
         self._limits = np.zeros((3, dof))  # lower, upper, armature per dof
-        self._limits[0], self._limits[1] = arm.lower, arm.upper
+        self._limits[0], self._limits[1] = arm.stop_lower, arm.stop_upper
         for row in self._pp:
             self._limits[2, int(row[mo.P_DOF])] += row[mo.P_ARMATURE]
         ns = len(self.mounts)
@@ -341,6 +343,13 @@ class Plant:
 
         true_rows(self._geom, self._env, self._moving, self._limits, q, qd, net, qdd, tau_arm)
         return tau_motor, qdd, tau_arm
+
+    def contact(self, q: np.ndarray | None = None) -> np.ndarray:
+        """Per moving joint, −1 on its lower stop, +1 on its upper stop, 0 off them: of the
+        present state, or of rows of true angles q (N, dof) (a joint that reached its stop is
+        put exactly on it by the step)."""
+        q = self._x[: self.arm.dof] if q is None else np.asarray(q, dtype=float)
+        return (q >= self._limits[1]).astype(np.int64) - (q <= self._limits[0])
 
     def gravity_torque(self) -> np.ndarray:
         """Static torque (N·m) the arm needs at the present q in env (zero rates), per dof."""

@@ -308,5 +308,6 @@ class EmulatorServer:
             "qd": [float(x) for x in p.qd],
             "motor_torque": [float(x) for x in p.motor_torque],
             "gravity_torque": [float(x) for x in p.gravity_torque()],
+            "stop": [int(x) for x in p.contact()],  # −1/+1 on the lower/upper stop, 0 off
             "stats": vars(self.stats).copy(),
         }

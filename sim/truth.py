@@ -2,7 +2,7 @@
 
 One row per physics step (dt = 0.5 ms by default: 2 kHz), after the step, with a header line:
 
-    t_host,t_sim,q_<J>…,qd_<J>…,qdd_<J>…,tau_motor_<J>…,tau_arm_<J>…
+    t_host,t_sim,q_<J>…,qd_<J>…,qdd_<J>…,tau_motor_<J>…,tau_arm_<J>…,stop_<J>…
 
 for the arm's moving joints <J> in chain order (arm.joint_names), SI units (s, rad, rad/s,
 rad/s², N·m), joint sign convention:
@@ -18,8 +18,10 @@ rad/s², N·m), joint sign convention:
 - tau_motor: the motors' torque on the joint (sum over its servos; Plant.motor_torque).
 - tau_arm: the arm's inverse dynamics of the true motion, M(q) q̈ + h(q, q̇) (armature
   excluded) = τ_motor − friction − armature·q̈, the torque the servos deliver to the links. On
-  a hard stop (a joint held exactly on Arm.lower/upper) q̈ = 0 there and tau_arm includes the
-  stop's reaction: what the joint needs for the true motion, not what the servo delivers.
+  a hard stop (a joint held exactly on Arm.stop_lower/stop_upper) q̈ = 0 there and tau_arm
+  includes the stop's reaction: what the joint needs for the true motion, not what the servo
+  delivers.
+- stop: −1 where the joint is on its lower mechanical stop, +1 on its upper one, 0 off them.
 
 Rows are buffered in numpy blocks and written (formatted per block, computed in one batch) every
 FLUSH_S of simulated time while no reply is waiting (at the latest after MAX_UNWRITTEN_S) and
@@ -45,7 +47,8 @@ _BLOCK = 4096  # rows buffered at most (a write also happens when the block is f
 def truth_columns(joint_names) -> list[str]:
     names = list(joint_names)
     return ["t_host", "t_sim"] + [f"{kind}_{j}" for kind in
-                                  ("q", "qd", "qdd", "tau_motor", "tau_arm") for j in names]
+                                  ("q", "qd", "qdd", "tau_motor", "tau_arm", "stop")
+                                  for j in names]
 
 
 class TruthRecorder:
@@ -59,13 +62,14 @@ class TruthRecorder:
         self.servos = len(plant.mounts)
         self.flush_s = float(flush_s)
         self.columns = truth_columns(joint_names)
-        if len(self.columns) != 2 + 5 * self.dof:
+        if len(self.columns) != 2 + 6 * self.dof:
             raise ValueError(f"truth: {len(self.columns) - 2} joint names for {self.dof} joints")
         self._buf = np.empty((_BLOCK, 2 + 2 * self.dof + self.servos))
         self._n = 0
         self._next_flush = plant.t + self.flush_s
         self._deadline = plant.t + MAX_UNWRITTEN_S
-        self._fmt = ",".join(["%.6f", "%.6f"] + ["%.9g"] * (5 * self.dof)) + "\n"
+        self._fmt = ",".join(["%.6f", "%.6f"] + ["%.9g"] * (5 * self.dof)
+                             + ["%d"] * self.dof) + "\n"
         self._file = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
         self._file.write(",".join(self.columns) + "\n")
         self._file.flush()
@@ -105,7 +109,8 @@ class TruthRecorder:
         rows = self._buf[:n]
         q, qd, servo_tau = rows[:, 2:2 + d], rows[:, 2 + d:2 + 2 * d], rows[:, 2 + 2 * d:]
         tau_motor, qdd, tau_arm = self.plant.true_dynamics(q, qd, servo_tau)
-        out = np.concatenate([rows[:, :2 + 2 * d], qdd, tau_motor, tau_arm], axis=1)
+        out = np.concatenate([rows[:, :2 + 2 * d], qdd, tau_motor, tau_arm,
+                              self.plant.contact(q)], axis=1)
         self._file.write((self._fmt * n) % tuple(out.ravel().tolist()))
         self._file.flush()
         self._n = 0

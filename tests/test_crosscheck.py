@@ -76,7 +76,7 @@ def write_truth(path, t_host, q, tau_arm, tau_motor=None):
     n = len(t_host)
     tau_motor = tau_arm if tau_motor is None else tau_motor
     data = np.column_stack([t_host, t_host - t_host[0], q, np.zeros((n, 4)), tau_motor,
-                            tau_arm])
+                            tau_arm, np.zeros((n, 2))])  # off the stops
     with open(path, "w") as fh:
         fh.write(",".join(cols) + "\n")
         for row in data:
@@ -105,7 +105,7 @@ def test_read_truth_names_the_file_and_the_bad_column(tmp_path):
         read_truth(bad_num, ARM)
     short = tmp_path / "short.csv"
     short.write_text("\n".join([lines[0], lines[1], lines[2][:9], lines[3]]) + "\n")
-    with pytest.raises(InputError, match=r"short\.csv: line 3 has 1 fields, the header 12"):
+    with pytest.raises(InputError, match=r"short\.csv: line 3 has 1 fields, the header 14"):
         read_truth(short, ARM)
     with pytest.raises(InputError, match=r"missing\.csv"):
         read_truth(tmp_path / "missing.csv", ARM)
@@ -130,7 +130,7 @@ def test_truth_rows_are_the_inverse_dynamics_of_the_true_motion(tmp_path):
     rec.close()
     a = np.loadtxt(tmp_path / "truth.csv", delimiter=",", skiprows=1)
     header = (tmp_path / "truth.csv").read_text().splitlines()[0].split(",")
-    assert header == truth_columns(ARM.joint_names) and a.shape == (600, 12)
+    assert header == truth_columns(ARM.joint_names) and a.shape == (600, 14)
     t_host, t_sim, q, qd, qdd, tau_arm = a[:, 0], a[:, 1], a[:, 2:4], a[:, 4:6], a[:, 6:8], \
         a[:, 10:12]
     assert t_host - t_sim == pytest.approx(np.full(600, t0))
@@ -157,7 +157,7 @@ def test_a_joint_held_on_its_stop_has_no_acceleration(tmp_path):
     rec.close()
     a = np.loadtxt(tmp_path / "truth.csv", delimiter=",", skiprows=1)[-1000:]
     q, qd, qdd, tau_arm = a[:, 2:4], a[:, 4:6], a[:, 6:8], a[:, 10:12]
-    assert np.allclose(q[:, 0], ARM.lower[0], atol=1e-8), "J1 did not come to rest on its stop"
+    assert np.allclose(q[:, 0], ARM.stop_lower[0], atol=1e-8), "J1 did not come to rest on its stop"
     assert np.abs(qd[:, 0]).max() < 0.01 and np.all(qdd[:, 0] == 0.0)
     tau = inverse_dynamics(ARM, ENV_B, q, qd, qdd)
     assert np.abs(tau - tau_arm).max() < 1e-6

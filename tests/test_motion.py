@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from myoarm.host.config.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
 from myoarm.host.dynamics.motion import (
     cosine_motion,
     motion_acceleration,

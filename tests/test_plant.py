@@ -166,7 +166,7 @@ def test_torque_off_the_arm_falls_to_its_stop():
     q1 = []
     r = run(plant, cmds, 1.5, lambda p, rs: q1.append(p.q[0]))
     assert np.all(np.diff(q1)[:200] > 0)  # away from upright, towards hanging
-    assert plant.q[0] == pytest.approx(ARM.upper[0])  # on the +70° stop, at rest
+    assert plant.q[0] == pytest.approx(ARM.stop_upper[0])  # on the stop 3° past +70°, at rest
     assert abs(plant.qd[0]) < 1e-3
     assert np.all(plant.motor_torque == 0.0)
     assert all(x.pwm == 0 and x.current == 0 for x in r)
@@ -260,7 +260,7 @@ def test_current_mode_reads_its_goal_current_at_a_stop():
     cmds = [command(operating_mode=0, goal_current=300),
             command(goal_position=ticks(math.radians(70.0)))]
     r = run(plant, cmds, 1.0)
-    assert plant.q[0] == pytest.approx(ARM.upper[0]) and abs(plant.qd[0]) < 1e-6
+    assert plant.q[0] == pytest.approx(ARM.stop_upper[0]) and abs(plant.qd[0]) < 1e-6
     assert abs(r[0].current - 300) <= 1  # at rest no no-load current flows
     amps = 300 * 0.00269
     assert plant.motor_torque[0] == pytest.approx(amps * XM.motor.torque_per_amp, rel=1e-3)
@@ -273,7 +273,7 @@ def test_current_based_position_is_limited_by_goal_current():
     cmds = [command(operating_mode=5, goal_position=ticks(math.radians(30.0)), goal_current=weak),
             command(operating_mode=5, goal_position=ticks(math.radians(70.0)), goal_current=1193)]
     r = run(plant, cmds, 2.0)
-    assert plant.q[0] == pytest.approx(ARM.upper[0])  # sagged onto the stop
+    assert plant.q[0] == pytest.approx(ARM.stop_upper[0])  # sagged onto the stop
     assert abs(r[0].current + weak) <= 1  # holding against gravity: negative torque
     strong = [command(operating_mode=5, goal_position=ticks(math.radians(30.0)),
                       goal_current=1193), cmds[1]]

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from myoarm.bench.pinocchio_model import build_pinocchio_model
-from myoarm.host.config.load import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
+from myoarm.host.config import DEFAULT_ARM, DEFAULT_MOTION, load_arm, load_motion
 from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params, rnea_sample
 from myoarm.host.model.arm import Arm, Environment, Joint, Link, PointMass
 

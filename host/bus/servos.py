@@ -316,6 +316,14 @@ class ArmServos:
                     raise ValueError(f"{name}: expected {lo}…{hi}, got {value}")
                 self.write_item(k, name, value)
 
+    def set_goal_pwm(self, values: Sequence[int]) -> tuple[int, ...]:
+        """Goal PWM per servo (RAM; it caps the position controller's output); returns the
+        values it had."""
+        before = tuple(self.read_item(k, "Goal PWM") for k in range(self.dof))
+        for k, value in enumerate(values):
+            self.write_item(k, "Goal PWM", int(value))
+        return before
+
     def interpolate_goals(self, period_s: float) -> list[str]:
         """Make each servo move to a new goal linearly over `period_s` (the loop's period), so
         the arm follows a continuous reference instead of a staircase of goals: Drive Mode

@@ -1,5 +1,5 @@
-"""Configuration files → frozen records: arm, environment, motion (load.py), hardware
-(hardware.py); the built-in files by name (builtin.py). File formats: docs/formats.md."""
+"""Configuration files → frozen records: arm, environment (load.py), motion (motions.py),
+hardware (hardware.py); the built-in files by name (builtin.py). File formats: docs/formats.md."""
 
 from myoarm.host.config.builtin import (
     CONFIG_DIR,
@@ -14,13 +14,12 @@ from myoarm.host.config.hardware import DEFAULT_HARDWARE, Hardware, JointServo, 
 from myoarm.host.config.load import (
     BUILTIN_ENVIRONMENTS,
     DEFAULT_ARM,
-    DEFAULT_MOTION,
     environment_label,
     load_arm,
     load_environment,
     load_environments,
-    load_motion,
 )
+from myoarm.host.config.motions import DEFAULT_MOTION, load_motion
 
 __all__ = [
     "BUILTIN_ENVIRONMENTS",

@@ -1,4 +1,4 @@
-"""Arm, environment and motion files (TOML) → the frozen model records of myoarm.host.model.
+"""Arm and environment files (TOML) → the frozen model records of myoarm.host.model.
 
 schema.py reads a file and checks its shape; this module checks what spans several values
 (names, adjacency, ranges, the rest length against the path geometry) while converting to the
@@ -11,33 +11,24 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from myoarm.host.config.builtin import builtin_file, builtin_names, resolve
 from myoarm.host.config.schema import (
     REQUIRED_MUSCLE_KEYS,
     ArmSpec,
     AttachmentSpec,
     EnvSpec,
-    FourierMotionSpec,
     JointSpec,
     LinkSpec,
-    MotionSpec,
     PathLike,
     load,
-    read_toml,
-    validate,
 )
-from myoarm.host.dynamics.motion import fourier_angle, fourier_dense_times
 from myoarm.host.errors import ConfigError
-from myoarm.host.model import Motion
 from myoarm.host.model.arm import (
+    DEFAULT_STOP_MARGIN,
     Actuator,
     Arm,
     Attachment,
-    CosineMotion,
     Environment,
-    FourierMotion,
     Joint,
     Link,
     Muscle,
@@ -46,14 +37,13 @@ from myoarm.host.model.arm import (
 from myoarm.host.muscles.paths import path_geometry, path_length_and_moment_arm
 
 DEFAULT_ARM = builtin_file("arm", "miyabe1997")  # the thesis arm
-DEFAULT_MOTION = builtin_file("motion", "thesis")  # eq. 25 with T = 1 s
 
 REST_LENGTH_TOL = 1e-4  # m: rest_length_m vs the geometric path length at rest_angle_deg
-_ANGLE_TOL = 1e-9  # deg: range checks tolerate the round trip through radians
+ANGLE_TOL_DEG = 1e-9  # deg: range checks tolerate the round trip through radians
 
 
-def _within(x: float, lo: float, hi: float) -> bool:
-    return lo - _ANGLE_TOL <= x <= hi + _ANGLE_TOL
+def within_deg(x: float, lo: float, hi: float) -> bool:
+    return lo - ANGLE_TOL_DEG <= x <= hi + ANGLE_TOL_DEG
 
 
 # ---------------------------------------------------------------------------------------------
@@ -150,7 +140,7 @@ def _joint(file: Path, i: int, j: JointSpec) -> Joint:
     if j.fixed:
         if j.angle_deg is None:
             raise ConfigError(file, f"{at}.angle_deg", "a value (a fixed joint needs its angle)")
-        for key in ("min_deg", "max_deg"):
+        for key in ("min_deg", "max_deg", "stop_margin_deg"):
             if getattr(j, key) is not None:
                 raise ConfigError(
                     file, f"{at}.{key}", "no range on a fixed joint", repr(getattr(j, key))
@@ -167,7 +157,14 @@ def _joint(file: Path, i: int, j: JointSpec) -> Joint:
         raise ConfigError(
             file, f"{at}.max_deg", f"a number > min_deg = {j.min_deg}", repr(j.max_deg)
         )
-    return Joint(j.name, lower=math.radians(j.min_deg), upper=math.radians(j.max_deg))
+    margin = DEFAULT_STOP_MARGIN if j.stop_margin_deg is None else math.radians(j.stop_margin_deg)
+    for key, stop in (("min_deg", j.min_deg - math.degrees(margin)),
+                      ("max_deg", j.max_deg + math.degrees(margin))):
+        if abs(stop) > 180.0 + ANGLE_TOL_DEG:
+            raise ConfigError(file, f"{at}.stop_margin_deg", f"a margin that keeps the stop "
+                              f"beyond {key} within ±180 deg", f"a stop at {stop:g} deg")
+    return Joint(j.name, lower=math.radians(j.min_deg), upper=math.radians(j.max_deg),
+                 stop_margin=margin)
 
 
 def _muscle(file: Path, spec: ArmSpec, k: int) -> Muscle:
@@ -201,7 +198,7 @@ def _muscle(file: Path, spec: ArmSpec, k: int) -> Muscle:
         raise bad("joint", expected, repr(jname) + why)
     jt = spec.joints[j]
     rest_angle = value("rest_angle_deg")
-    if not _within(rest_angle, jt.min_deg, jt.max_deg):
+    if not within_deg(rest_angle, jt.min_deg, jt.max_deg):
         raise bad(
             "rest_angle_deg",
             f"an angle within {jname}'s range [{jt.min_deg}, {jt.max_deg}] deg",
@@ -220,7 +217,7 @@ def _muscle(file: Path, spec: ArmSpec, k: int) -> Muscle:
                 "(a muscle attaches to the two links its joint joins)",
                 repr(a.link),
             )
-        if abs(abs(a.phi_deg) - 90.0) > _ANGLE_TOL:
+        if abs(abs(a.phi_deg) - 90.0) > ANGLE_TOL_DEG:
             raise bad(
                 f"{end}.phi_deg",
                 "90 or -90 (the model is planar: muscles lie on ±y)",
@@ -332,133 +329,3 @@ def load_environments(spec: str) -> tuple[dict[str, Environment], str]:
     for name in BUILTIN_ENVIRONMENTS:
         envs[name] = load_environment(name)
     return envs, environment_label(spec)
-
-MOTION_KINDS = ("cosine", "fourier")
-MAX_HARMONICS = 20
-REST_TOL_DEG = 1e-6  # deg: Σ k·a_k and Σ k²·b_k of a Fourier motion must vanish within this
-
-
-def load_motion(path: PathLike, arm: Arm) -> Motion:
-    """A motion for exactly the arm's moving joints, in their order, radians: eq. 25
-    (`kind = "cosine"`, the default) or a finite Fourier series (`kind = "fourier"`)."""
-    file = Path(resolve("motion", path))
-    data = read_toml(file)
-    kind = data.get("kind", "cosine")
-    if not isinstance(kind, str) or kind not in MOTION_KINDS:
-        raise ConfigError(file, "kind", " or ".join(f'"{k}"' for k in MOTION_KINDS)
-                          + ' (default "cosine")', repr(kind))
-    if kind == "fourier":
-        return _fourier_motion(file, validate(FourierMotionSpec, data, file), arm)
-    spec = validate(MotionSpec, data, file)
-    names = arm.joint_names
-    _motion_joints(file, spec.joints, arm, "start_deg and delta_deg")
-    start, delta = [], []
-    for name, i in zip(names, arm.moving, strict=True):
-        jm = spec.joints[name]
-        lo, hi = math.degrees(arm.joints[i].lower), math.degrees(arm.joints[i].upper)
-        rng = f"{name}'s range [{lo:g}, {hi:g}] deg"
-        if not _within(jm.start_deg, lo, hi):
-            raise ConfigError(
-                file, f"joints.{name}.start_deg", f"a start within {rng}", repr(jm.start_deg)
-            )
-        # eq. 25 is monotonic from start to start + delta, so both ends bound the whole motion.
-        end = jm.start_deg + jm.delta_deg
-        if not _within(end, lo, hi):
-            raise ConfigError(
-                file,
-                f"joints.{name}.delta_deg",
-                f"an end (start + delta) within {rng}",
-                f"{jm.delta_deg!r} (end {end:g} deg)",
-            )
-        start.append(math.radians(jm.start_deg))
-        delta.append(math.radians(jm.delta_deg))
-    return CosineMotion(
-        name=spec.name,
-        duration=spec.duration_s,
-        start=tuple(start),
-        delta=tuple(delta),
-        description=spec.description,
-        source=file.resolve(),
-    )
-
-
-def _motion_joints(file: Path, joints: dict[str, Any], arm: Arm, keys: str) -> None:
-    """Every moving joint of `arm` has a [joints.<J>] table (with `keys`), and no other joint."""
-    names = arm.joint_names
-    for name in joints:
-        if name not in names:
-            fixed = any(j.name == name for j in arm.joints)
-            raise ConfigError(
-                file,
-                f"joints.{name}",
-                f"a moving joint of arm {arm.name!r} ({', '.join(names)})",
-                f"{'fixed' if fixed else 'unknown'} joint {name!r}",
-            )
-    for name in names:
-        if name not in joints:
-            raise ConfigError(
-                file,
-                f"joints.{name}",
-                f"a [joints.{name}] table with {keys} "
-                f"(every moving joint of arm {arm.name!r} moves)",
-                "none",
-            )
-
-
-def _fourier_motion(file: Path, spec: FourierMotionSpec, arm: Arm) -> FourierMotion:
-    """A Fourier motion (docs/formats.md, "Motion"): equal harmonic counts, at rest at t = 0
-    (so at every period's end), and inside every joint's range throughout."""
-    names = arm.joint_names
-    _motion_joints(file, spec.joints, arm, "sin_deg and cos_deg")
-    first = None
-    for name in names:
-        jm = spec.joints[name]
-        key = f"joints.{name}"
-        h = len(jm.sin_deg)
-        if len(jm.cos_deg) != h:
-            raise ConfigError(file, f"{key}.cos_deg",
-                              f"as many amplitudes as sin_deg has ({h})", f"{len(jm.cos_deg)}")
-        if not 1 <= h <= MAX_HARMONICS:
-            raise ConfigError(file, f"{key}.sin_deg",
-                              f"1 to {MAX_HARMONICS} harmonics", f"{h} harmonics")
-        if first is None:
-            first = (name, h)
-        elif h != first[1]:
-            raise ConfigError(file, f"{key}.sin_deg",
-                              f"{first[1]} harmonics like joints.{first[0]} (every joint the "
-                              "same)", f"{h} harmonics")
-        ks = range(1, h + 1)
-        # q̇(0) = ω Σ k·a_k and q̈(0) = −ω² Σ k²·b_k, and the same at every period's end
-        v = math.fsum(k * a for k, a in zip(ks, jm.sin_deg, strict=True))
-        if abs(v) > REST_TOL_DEG:
-            raise ConfigError(file, f"{key}.sin_deg",
-                              "Σ k·a_k = 0 (zero velocity at t = 0 and at each period's end)",
-                              f"Σ k·a_k = {v:.9g} deg")
-        acc = math.fsum(k * k * b for k, b in zip(ks, jm.cos_deg, strict=True))
-        if abs(acc) > REST_TOL_DEG:
-            raise ConfigError(file, f"{key}.cos_deg",
-                              "Σ k²·b_k = 0 (zero acceleration at t = 0 and at each period's "
-                              "end)", f"Σ k²·b_k = {acc:.9g} deg")
-    motion = FourierMotion(
-        name=spec.name,
-        period=spec.period_s,
-        periods=spec.periods,
-        offset=tuple(math.radians(spec.joints[n].offset_deg) for n in names),
-        sin=tuple(tuple(math.radians(a) for a in spec.joints[n].sin_deg) for n in names),
-        cos=tuple(tuple(math.radians(b) for b in spec.joints[n].cos_deg) for n in names),
-        description=spec.description,
-        source=file.resolve(),
-    )
-    # the motion repeats: one period, sampled densely, shows every angle it reaches
-    t = fourier_dense_times(motion)
-    q = np.degrees(fourier_angle(t, motion.offset, motion.sin, motion.cos, motion.period))
-    for j, (name, i) in enumerate(zip(names, arm.moving, strict=True)):
-        lo, hi = math.degrees(arm.joints[i].lower), math.degrees(arm.joints[i].upper)
-        for k, bad in ((int(np.argmin(q[:, j])), q[:, j].min() < lo - _ANGLE_TOL),
-                       (int(np.argmax(q[:, j])), q[:, j].max() > hi + _ANGLE_TOL)):
-            if bad:
-                raise ConfigError(
-                    file, f"joints.{name}",
-                    f"a motion within {name}'s range [{lo:g}, {hi:g}] deg",
-                    f"{q[k, j]:.2f} deg at t = {t[k]:.3f} s (and every period after)")
-    return motion

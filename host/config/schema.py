@@ -40,6 +40,7 @@ class JointSpec(Spec):
     angle_deg: Angle | None = None
     min_deg: Angle | None = None
     max_deg: Angle | None = None
+    stop_margin_deg: Annotated[float, Field(ge=0, le=30)] | None = None
 
 
 class PointMassSpec(Spec):

@@ -25,6 +25,7 @@ import numpy as np
 from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.dynamics.motion import motion_samples
+from myoarm.host.errors import InputError
 from myoarm.host.model import Motion
 
 SPIN_S = 4e-4  # the last stretch before a deadline is spun, not slept: sleep() wakes late
@@ -57,6 +58,11 @@ class LiveOptions:
     # watchdog ends the run.
     watchdog_ms: int = 300
     read_budget: float = 0.7  # fraction of a cycle the read (with retries) may take
+    # the mechanical stops beyond each joint's limits, rad (the arm file's stop_margin_deg)
+    stop_margin_rad: tuple[float, ...] | None = None
+    # Goal PWM per servo while a joint resting past its limit is brought back into range
+    # (None: the servos' own); the motion itself runs at their PWM Limit again
+    recovery_pwm: tuple[int, ...] | None = None
 
 
 @dataclass
@@ -75,6 +81,7 @@ class LiveResult:
     periods: list[float] = field(default_factory=list)  # s between cycle starts
     stopped_by: str = "completed"
     torque_off: dict[str, bool] = field(default_factory=dict)
+    recovery: str = ""  # the start from past a joint's limit, when there was one
 
     @property
     def loop_hz(self) -> float:
@@ -98,15 +105,40 @@ class LiveResult:
             "jitter_p50_ms": self.jitter_ms(rate_hz, 50),
             "jitter_p99_ms": self.jitter_ms(rate_hz, 99),
             "stopped_by": self.stopped_by, "torque_off": self.torque_off,
+            "recovery": self.recovery or None,
         }
 
 
-def _start_pose(servos: ArmServos, q: np.ndarray) -> np.ndarray:
-    """The measured start pose, put back on a limit it overshoots by at most START_SLACK_RAD."""
+def _start_pose(servos: ArmServos, q: np.ndarray, options: LiveOptions
+                ) -> tuple[np.ndarray, str]:
+    """(the pose the soft start begins from, a note when a joint rests past its limit).
+
+    A joint a hair past its limit (quantisation, noise: START_SLACK_RAD) starts from the limit.
+    One farther out but within its mechanical stop starts from the limit too, brought there
+    under options.recovery_pwm (the note says so). Beyond the stop the reading cannot be the
+    arm: InputError, saying what to check."""
     lower = np.array([j.lower for j in servos.hardware.joints])
     upper = np.array([j.upper for j in servos.hardware.joints])
-    near = (q >= lower - START_SLACK_RAD) & (q <= upper + START_SLACK_RAD)
-    return np.where(near, np.clip(q, lower, upper), q)
+    margin = np.zeros(len(lower)) if options.stop_margin_rad is None else \
+        np.asarray(options.stop_margin_rad, dtype=float)
+    out: list[str] = []
+    for k, js in enumerate(servos.hardware.joints):
+        past = max(lower[k] - q[k], q[k] - upper[k])
+        if past > margin[k] + START_SLACK_RAD:
+            raise InputError(
+                f"{js.joint} (ID {js.servo_id}) reads {math.degrees(q[k]):.1f}°, beyond its "
+                f"limits [{math.degrees(lower[k]):.0f}, {math.degrees(upper[k]):.0f}]° and the "
+                f"stop {math.degrees(margin[k]):.0f}° past them: check zero_ticks and direction "
+                "in the hardware file, or move the arm into its range by hand (torque off)")
+        if past > START_SLACK_RAD:
+            out.append(f"{js.joint} from {math.degrees(q[k]):.1f}° (limits "
+                       f"[{math.degrees(lower[k]):.0f}, {math.degrees(upper[k]):.0f}]°)")
+    note = ""
+    if out:
+        pwm = "" if options.recovery_pwm is None else \
+            " under Goal PWM " + ", ".join(str(v) for v in options.recovery_pwm)
+        note = "brought into range first: " + "; ".join(out) + pwm
+    return np.clip(q, lower, upper), note
 
 
 def soft_start_duration(servos: ArmServos, q_from: np.ndarray, q_to: np.ndarray) -> float:
@@ -134,6 +166,7 @@ class _Plan:
         played, _, _ = motion_samples(motion, tm)
         self.q = np.where((t < soft_s)[:, None], ramp, played)
         self.phase = np.where(t < soft_s, 0, np.where(t - soft_s <= duration_s, 1, 2))
+        self.restore_pwm: tuple[int, ...] | None = None  # Goal PWM to set when "start" ends
 
     @property
     def slots(self) -> int:
@@ -193,14 +226,18 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
                      if m]
             raise BusError(f"could not read the start pose of {', '.join(names)}: no reply "
                            "within 0.2 s")
-        q_from = _start_pose(servos, first.q)
+        q_from, result.recovery = _start_pose(servos, first.q, options)
         plan = _Plan(motion, q_from, soft_start_duration(servos, q_from, motion.start),
                      motion.duration, options.hold_s, period)
         payloads = servos.goal_packets(plan.q)  # every pose checked and encoded before torque
         if stop is not None and stop.is_set():
             raise Stopped()
         servos.set_watchdog(options.watchdog_ms)
+        restore = None
+        if result.recovery and options.recovery_pwm is not None:
+            restore = servos.set_goal_pwm(options.recovery_pwm)
         servos.torque(True)
+        plan.restore_pwm = restore
         _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, stop)
     except Stopped:
         result.stopped_by = getattr(stop, "reason", "stop requested")
@@ -252,6 +289,9 @@ def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, 
         if stop is not None and stop.is_set():
             raise Stopped()
         phase, cmd = plan.at(k)
+        if plan.restore_pwm is not None and phase != "start":  # recovered: full PWM again
+            servos.set_goal_pwm(plan.restore_pwm)
+            plan.restore_pwm = None
         silent = start - last_command if last_command is not None else 0.0
         servos.send_goal_packet(payloads[k])
         last_command = time.monotonic()

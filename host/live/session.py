@@ -172,11 +172,33 @@ def run_session(request: LiveRequest, out: TextIO, *, on_cycle=None,
         if truth is not None:  # in the log's folder
             meta = dataclasses.replace(meta, emulator_truth=truth.name)
         log = LogWriter(request.log, meta)
-        result = run_live(servos, motion, log, LiveOptions(rate_hz=request.rate_hz,
-                                                            watchdog_ms=hardware.watchdog_ms),
-                          on_cycle=on_cycle, stop=stop)
+        options = LiveOptions(rate_hz=request.rate_hz, watchdog_ms=hardware.watchdog_ms,
+                              **_recovery_options(arm, env, hardware, profiles))
+        result = run_live(servos, motion, log, options, on_cycle=on_cycle, stop=stop)
+    if result.recovery:
+        print(f"soft start: {result.recovery}", file=out)
     _print_result(result, request, out)
     return LiveOutcome(result, request.log, hardware)
+
+
+RECOVERY_HOLD_FACTOR = 1.5  # Goal PWM while coming off a stop: this much of the holding torque
+RECOVERY_EXTRA = 0.1  # … plus this fraction of the stall torque, to move at all
+
+
+def _recovery_options(arm, env, hardware: Hardware, profiles) -> dict:
+    """The stops' margins per hardware joint, and the Goal PWM under which a joint resting past
+    its limit is brought back: enough to hold the arm anywhere in its range with room to move,
+    no more."""
+    from myoarm.host.dynamics.statics import holding_torques
+
+    need = dict(zip(arm.joint_names, holding_torques(arm, env), strict=True))
+    margins, pwm = [], []
+    for j, prof in zip(hardware.joints, profiles, strict=True):
+        margins.append(arm.joints[[jt.name for jt in arm.joints].index(j.joint)].stop_margin)
+        m = prof.motor
+        frac = RECOVERY_HOLD_FACTOR * need[j.joint] / m.stall_torque + RECOVERY_EXTRA
+        pwm.append(int(round(m.pwm_max * min(1.0, frac))))
+    return {"stop_margin_rad": tuple(margins), "recovery_pwm": tuple(pwm)}
 
 
 def _print_result(result: LiveResult, request: LiveRequest, out: TextIO) -> None:

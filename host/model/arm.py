@@ -30,13 +30,17 @@ def _frozen(values) -> np.ndarray:
     return out
 
 
+DEFAULT_STOP_MARGIN = math.radians(3.0)  # a real arm's stops sit a little beyond its range
+
+
 @dataclass(frozen=True)
 class Joint:
     name: str
     fixed: bool = False
     angle: float = 0.0  # rad; the constant angle of a fixed joint (unused when moving)
-    lower: float = -math.pi  # rad; range of a moving joint
+    lower: float = -math.pi  # rad; range of a moving joint (the software limits)
     upper: float = math.pi
+    stop_margin: float = DEFAULT_STOP_MARGIN  # rad: the mechanical stops, beyond the range
 
 
 @dataclass(frozen=True)
@@ -195,6 +199,16 @@ class Arm:
     def upper(self) -> np.ndarray:
         """Upper limits of the moving joints, rad (read-only)."""
         return _frozen([self.joints[i].upper for i in self.moving])
+
+    @cached_property
+    def stop_lower(self) -> np.ndarray:
+        """The mechanical stops of the moving joints below their range, rad (read-only)."""
+        return _frozen([self.joints[i].lower - self.joints[i].stop_margin for i in self.moving])
+
+    @cached_property
+    def stop_upper(self) -> np.ndarray:
+        """The mechanical stops above their range, rad (read-only)."""
+        return _frozen([self.joints[i].upper + self.joints[i].stop_margin for i in self.moving])
 
     def full_angles(self, q: np.ndarray) -> np.ndarray:
         """Moving-joint angles (..., dof) → all joint angles (..., n_joints), fixed ones filled."""
