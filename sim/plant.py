@@ -225,7 +225,12 @@ class Plant:
         self._last: list = [None] * ns
         self._get = attrgetter(*mo.COMMAND_FIELDS)
         self._x = np.zeros(2 * dof)
-        q_init = 0.5 * (arm.lower + arm.upper) if q0 is None else np.asarray(q0, dtype=float)
+        if q0 is None:  # the middle of each range; 0 for a joint without one (a bare horn)
+            with np.errstate(invalid="ignore"):
+                mid = 0.5 * (arm.lower + arm.upper)
+            q_init = np.where(np.isfinite(mid), mid, 0.0)
+        else:
+            q_init = np.asarray(q0, dtype=float)
         self._x[:dof] = q_init
         self._friction = bool(friction)
         self.noise = SensorNoise() if noise is None else noise

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 
 import numpy as np
 import pytest
@@ -57,7 +58,8 @@ def test_three_runs_in_a_row_all_start(tmp_path):
             assert state["stop"][0] == 1 and math.degrees(state["q"][0]) == pytest.approx(73.0)
     assert notes[0] is None or "J1" in notes[0]
     for note in notes[1:]:
-        assert note.startswith("brought into range first: J1 from 73.")
+        assert re.match(r"brought into range first: J1 from 7[23]\.\d° \(limits \[-70, 70\]°\)",
+                        note), note
         assert "under Goal PWM" in note
 
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from myoarm.host.cli.common import HelpFormatter
+from myoarm.sim.bare import FACTORY_BAUD, FACTORY_SERVOS
 
 DEFAULT_SERVOS = "1:XM430-W350,2:XM430-W350"
 
@@ -30,14 +31,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--arm", metavar="NAME|FILE",
                        help="arm: a built-in name or a TOML file (default: miyabe1997, the "
                             "thesis arm)")
-    serve.add_argument("--env", metavar="A|B|C|FILE", default="B",
+    serve.add_argument("--env", metavar="A|B|C|FILE",
                        help="environment: gravity and payload (default: B, gravity)")
-    serve.add_argument("--servos", metavar="ID:MODEL,…", default=DEFAULT_SERVOS,
-                       help="servo ID and firmware profile per moving joint, in chain order, "
-                            "optionally @FIRMWARE to report an older firmware version "
-                            f"(default: {DEFAULT_SERVOS}: ID 1 on J1, ID 2 on J2)")
-    serve.add_argument("--baud", metavar="BPS", type=int, default=1_000_000,
-                       help="the servos' baud rate in bit/s (default: 1000000)")
+    serve.add_argument("--bare", action="store_true",
+                       help="no arm: each servo turns its own horn (rotor and horn inertia, "
+                            "friction, its motor), no gravity, no stops; factory settings "
+                            f"(default --servos {FACTORY_SERVOS}, --baud {FACTORY_BAUD}). A "
+                            "bench for any Dynamixel software")
+    serve.add_argument("--servos", metavar="ID:MODEL,…",
+                       help="servo ID and firmware profile per moving joint, in chain order "
+                            "(with --bare: any number, any models), optionally @FIRMWARE to "
+                            "report an older firmware version (default: "
+                            f"{DEFAULT_SERVOS}: ID 1 on J1, ID 2 on J2; with --bare "
+                            f"{FACTORY_SERVOS})")
+    serve.add_argument("--baud", metavar="BPS", type=int,
+                       help="the servos' baud rate in bit/s (default: 1000000; with --bare "
+                            f"{FACTORY_BAUD}, the factory's)")
     serve.add_argument("--link", metavar="PATH",
                        help="also make PATH a symlink to the pty and print PATH instead")
     serve.add_argument("--seed", metavar="N", type=int, help="seed of sensor noise and faults")
@@ -71,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
     from myoarm.firmware_profiles import load_profile
     from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
     from myoarm.host.errors import InputError
+    from myoarm.sim.bare import BARE_ENVIRONMENT, bare_arm
     from myoarm.sim.serve import ServeOptions, parse_servos
     from myoarm.sim.serve import run as serve_run
     from myoarm.sim.server import Faults
@@ -78,21 +88,29 @@ def run(args: argparse.Namespace) -> int:
     for name, value in (("--drop", args.drop), ("--corrupt", args.corrupt)):
         if not 0.0 <= value <= 1.0:
             raise InputError(f"{name}: expected a fraction 0…1, got {value}")
+    given = [opt for opt, value in (("--arm", args.arm), ("--env", args.env)) if value]
+    if args.bare and given:
+        raise InputError(f"--bare serves servos without an arm: drop {' and '.join(given)}")
+    default_servos = FACTORY_SERVOS if args.bare else DEFAULT_SERVOS
     try:
-        servos = parse_servos(args.servos)
+        servos = parse_servos(args.servos or default_servos)
     except ValueError as err:
         raise InputError(str(err)) from None
     faults = Faults(drop_replies=args.drop, corrupt_replies=args.corrupt,
                     latency_s=max(0.0, args.latency_ms) / 1000.0, silent=set(args.silent))
-    arm = load_arm(args.arm or DEFAULT_ARM)
+    # an unknown model is a ConfigError naming the known ones
+    profiles = [load_profile(spec.model) for spec in servos]
+    if args.bare:
+        arm, env = bare_arm([s.servo_id for s in servos], profiles), BARE_ENVIRONMENT
+    else:
+        arm, env = load_arm(args.arm or DEFAULT_ARM), load_environment(args.env or "B")
     if len(servos) != arm.dof:
         raise InputError(f"--servos: expected one servo per moving joint of {arm.name} "
                          f"({', '.join(arm.joint_names)}), got {len(servos)}")
-    for spec in servos:
-        load_profile(spec.model)  # an unknown model is a ConfigError naming the known ones
+    baud = args.baud or (FACTORY_BAUD if args.bare else 1_000_000)
     options = ServeOptions(
-        arm=arm, env=load_environment(args.env), servos=servos,
-        baud_bps=args.baud, link=args.link, seed=args.seed, noise_scale=max(0.0, args.noise),
+        arm=arm, env=env, servos=servos,
+        baud_bps=baud, link=args.link, seed=args.seed, noise_scale=max(0.0, args.noise),
         faults=faults, overload_ids=tuple(args.overload), hangup_after_s=args.hangup_after,
         truth=Path(args.truth) if args.truth else None,
     )

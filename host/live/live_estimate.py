@@ -125,7 +125,9 @@ class LiveEstimate:
         self.samples = 0
         self.skipped = 0  # samples the estimator could not take (see the module docstring)
         self.phase = ""
-        self._lower, self._upper = np.asarray(arm.lower, float), np.asarray(arm.upper, float)
+        # the arm reaches past its software limits up to its mechanical stops
+        self._lower = np.asarray(arm.stop_lower, float)
+        self._upper = np.asarray(arm.stop_upper, float)
         self.active = self.names[0]
 
     def switch(self, name: str) -> None:

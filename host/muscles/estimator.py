@@ -136,13 +136,15 @@ def check_samples(arm: Arm, t, q, qd, qdd) -> tuple[np.ndarray, ...]:
         raise InputError(f"t: expected strictly increasing times, got t[{n}] = {t[n]!r} "
                          f"after t[{n - 1}] = {t[n - 1]!r}")
     q = arrays[0]
-    outside = (q < arm.lower - _RANGE_TOL) | (q > arm.upper + _RANGE_TOL)
+    # an arm reaches past its software limits up to its mechanical stops
+    outside = (q < arm.stop_lower - _RANGE_TOL) | (q > arm.stop_upper + _RANGE_TOL)
     if outside.any():
         n, j = (int(i) for i in np.argwhere(outside)[0])
         name = arm.joint_names[j]
         raise InputError(
-            f"q_{name}: expected an angle within [{np.degrees(arm.lower[j]):g}°, "
-            f"{np.degrees(arm.upper[j]):g}°], got {np.degrees(q[n, j]):.6g}° at t = {t[n]:g} s"
+            f"q_{name}: expected an angle within the stops [{np.degrees(arm.stop_lower[j]):g}°, "
+            f"{np.degrees(arm.stop_upper[j]):g}°], got {np.degrees(q[n, j]):.6g}° at "
+            f"t = {t[n]:g} s"
         )
     return t, *arrays
 
@@ -198,8 +200,8 @@ class StreamingEstimator:
         self._tau_full = np.empty(len(arm.joints))
         self._lm_before = np.full(len(arm.muscles), np.nan)
         self._t_before: float | None = None
-        self._lower = arm.lower.tolist()
-        self._upper = arm.upper.tolist()
+        self._lower = arm.stop_lower.tolist()  # the arm reaches its stops, past its limits
+        self._upper = arm.stop_upper.tolist()
 
     def reset(self) -> None:
         """Forget the history: the next sample is treated as the first."""
@@ -220,7 +222,7 @@ class StreamingEstimator:
         for j, x in enumerate(q.tolist()):
             if not self._lower[j] - _RANGE_TOL <= x <= self._upper[j] + _RANGE_TOL:
                 raise InputError(
-                    f"q_{self.arm.joint_names[j]}: expected an angle within "
+                    f"q_{self.arm.joint_names[j]}: expected an angle within the stops "
                     f"[{math.degrees(self._lower[j]):g}°, {math.degrees(self._upper[j]):g}°], "
                     f"got {math.degrees(x):.6g}° at t = {t:g} s")
 

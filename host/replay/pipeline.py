@@ -32,9 +32,10 @@ Anything else is one InputError naming the file and what was expected.
 contiguous stretch of the grid where all joints have θ, θ̇, θ̈ (each stretch starts afresh, so
 the fiber velocity of eq. 18 never spans a gap). Grid samples without a complete measurement
 keep the per-joint θ, θ̇, θ̈ they have and NaN in every other state (torque, activation, lengths,
-forces) with the flag NO_DATA (16). Smoothed angles that overshoot a joint's range by at most
-RANGE_SLACK_RAD (0.5°: quantisation noise and filter overshoot of a motion that ends on a
-limit) are clipped onto it before the estimator; farther out the estimator's range error is
+forces) with the flag NO_DATA (16). An arm reaches past its software limits up to its
+mechanical stops (Arm.stop_lower/upper); smoothed angles that overshoot a stop by at most
+RANGE_SLACK_RAD (0.5°: quantisation noise and filter overshoot of a joint that comes to rest
+on it) are clipped onto it before the estimator; farther out the estimator's range error is
 raised, naming the source file.
 """
 
@@ -145,7 +146,7 @@ def offline_motion(t, q, rate_hz: float | None = None, window_s: float | None = 
 
 
 def _clip_to_range(arm, q: np.ndarray) -> np.ndarray:
-    lo, hi = np.asarray(arm.lower, dtype=float), np.asarray(arm.upper, dtype=float)
+    lo, hi = np.asarray(arm.stop_lower, dtype=float), np.asarray(arm.stop_upper, dtype=float)
     near = (q >= lo - RANGE_SLACK_RAD) & (q <= hi + RANGE_SLACK_RAD)
     return np.where(near, np.clip(q, lo, hi), q)
 

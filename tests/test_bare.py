@@ -1,0 +1,65 @@
+"""`myoarm sim serve --bare`: servos on a bench, at factory settings, for software nobody here
+wrote — ROBOTIS' own dynamixel_easy_sdk (shipped with dynamixel-sdk) and the raw SDK."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+
+from myoarm.sim.process import SimProcess
+
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
+SIX_XL330 = ",".join(f"{k}:XL330-M288" for k in range(1, 7))
+
+
+def test_factory_defaults_one_xm430_at_57600():
+    with SimProcess(["--bare", "--noise", "0"]) as sim:
+        port = PortHandler(sim.port)
+        assert port.openPort() and port.setBaudRate(57600)
+        ph = PacketHandler(2.0)
+        try:
+            model, result, error = ph.ping(port, 1)
+            assert (result, error, model) == (COMM_SUCCESS, 0, 1020)
+            for address, size, value in ((11, 1, 3), (7, 1, 1), (8, 1, 1), (10, 1, 0)):
+                read = (ph.read1ByteTxRx if size == 1 else ph.read4ByteTxRx)(port, 1, address)
+                assert read[1:] == (COMM_SUCCESS, 0) and read[0] == value, address
+            assert ph.ping(port, 2)[1] != COMM_SUCCESS  # only ID 1 is there
+        finally:
+            port.closePort()
+    state = None
+    with SimProcess(["--bare", "--baud", "1000000"]) as sim:
+        state = sim.state()
+    assert state["q"] == [0.0] and state["stop"] == [0]
+
+
+def test_robotis_easy_sdk_drives_six_xl330s():
+    """ROBOTIS' dynamixel_easy_sdk: broadcast ping, torque, goals, readings, on six XL330s."""
+    from dynamixel_easy_sdk import Connector
+
+    with SimProcess(["--bare", "--servos", SIX_XL330]) as sim:
+        c = Connector(sim.port, 57600)
+        motors = c.createAllMotors()
+        assert sorted(m.id for m in motors) == [1, 2, 3, 4, 5, 6]
+        for k, m in enumerate(motors):
+            assert m.isTorqueOn() == 0 and abs(m.getPresentPosition() - 2048) <= 2
+            m.enableTorque()
+            m.setGoalPosition(1000 + 400 * k)
+        time.sleep(1.5)
+        for k, m in enumerate(motors):
+            assert abs(m.getPresentPosition() - (1000 + 400 * k)) <= 4
+            m.disableTorque()
+        # a horn turns freely: no gravity, no stop, nothing holds it
+        assert all(abs(v) < 1e-6 for v in sim.state()["gravity_torque"])
+
+
+def test_bare_refuses_an_arm():
+    run = subprocess.run([sys.executable, "-m", "myoarm.host.cli.main", "sim", "serve",
+                          "--bare", "--arm", "servo-arm"], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2
+    assert "--bare serves servos without an arm: drop --arm" in run.stderr
