@@ -23,7 +23,7 @@ PROFILE_DIR = Path(str(resources.files("myoarm.firmware_profiles")))
 
 _TOP_KEYS = {
     "model_name", "model_number", "firmware_version", "operating_modes", "fast_sync_read",
-    "table_bytes", "baud_rates", "motor", "units", "control_table",
+    "table_bytes", "baud_rates", "motor", "units", "control_table", "indirect",
 }
 _MOTOR_KEYS = {
     "gear_ratio", "rated_voltage", "stall_torque", "stall_current", "no_load_speed_rpm",
@@ -121,6 +121,7 @@ def _build(file: Path, raw: dict[str, Any]) -> Profile:
     _no_unknown(file, table, {"items"}, "control_table")
     rows = _need(file, table, "items", list, "control_table")
     items = [_item(file, i, row, units) for i, row in enumerate(rows)]
+    items += _indirect_items(file, raw.get("indirect", []), table_bytes)
     _check_layout(file, items, table_bytes)
     by_name = {it.name: it for it in items}
     _expect_default(file, items, by_name, "Model Number", number)
@@ -251,6 +252,33 @@ def _item(file: Path, i: int, row: Any, units: dict[str, tuple[str, float]]) -> 
         raise ConfigError(file, f"{where}.default",
                           f"within {item.minimum}…{item.maximum}", repr(item.default))
     return item
+
+
+def _indirect_items(file: Path, blocks: Any, table_bytes: int) -> list[Item]:
+    """`indirect = [{ address, data, count }, …]`: Indirect Address n (2 bytes from `address`,
+    by default pointing at its own Indirect Data n) and Indirect Data n (1 byte from `data`),
+    numbered on across the blocks (e-manual: X-series, 1…28 and 29…56)."""
+    if not isinstance(blocks, list):
+        raise ConfigError(file, "indirect", "an array of { address, data, count }", repr(blocks))
+    items, n = [], 0
+    for b, block in enumerate(blocks):
+        where = f"indirect[{b}]"
+        if not isinstance(block, dict):
+            raise ConfigError(file, where, "an inline table { address, data, count }",
+                              repr(block))
+        _no_unknown(file, block, {"address", "data", "count"}, where)
+        address, data, count = (_need(file, block, k, int, where)
+                                for k in ("address", "data", "count"))
+        if not (count > 0 and address >= _EEPROM_END and data >= _EEPROM_END):
+            raise ConfigError(file, where, f"count > 0 and addresses in RAM (≥ {_EEPROM_END})",
+                              repr(block))
+        for k in range(count):
+            n += 1
+            items.append(Item(f"Indirect Address {n}", address + 2 * k, 2, "RW", "RAM",
+                              data + k, _EEPROM_END, table_bytes - 1, False, "", "", None))
+            items.append(Item(f"Indirect Data {n}", data + k, 1, "RW", "RAM", 0, None, None,
+                              False, "", "", None))
+    return items
 
 
 def _check_layout(file: Path, items: list[Item], table_bytes: int) -> None:

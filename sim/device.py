@@ -90,6 +90,17 @@ class Servo:
         self._measured_items, self._measured_struct = _measured_block(self._items,
                                                                       self._measured_from)
         self._command: MotorCommand | None = None
+        # Indirect Data byte address -> address of its Indirect Address item (the pointer)
+        self._indirect = {
+            it.address: self._slots["Indirect Address " + it.name.rsplit(" ", 1)[1]][0]
+            for it in self._items if it.name.startswith("Indirect Data ")}
+        self._indirect_names = {it.name for it in self._items
+                                if it.name.startswith("Indirect Address ")}
+        data = sorted(self._indirect)
+        self._indirect_span = (data[0], data[-1] + 1) if data else (0, 0)
+        self._defined = bytearray(len(self._table))  # 1 where an item has a byte
+        for it in self._items:
+            self._defined[it.address:it.address + it.size] = b"\x01" * it.size
 
     # -----------------------------------------------------------------------------------------
     # Table access (internal: no access or range checks).
@@ -178,22 +189,64 @@ class Servo:
         return model + bytes([self.get("Firmware Version")])
 
     def read(self, address: int, length: int) -> tuple[Err, bytes]:
-        """Raw bytes; gaps between items read as 0. Past the table: access error, no data."""
+        """Raw bytes; gaps between items read as 0; an Indirect Data byte reads the byte its
+        Indirect Address points at. Past the table, or only undefined addresses: access error,
+        no data."""
         if length == 0:
             return Err.DATA_LENGTH, b""  # (assumed)
-        if address + length > len(self._table):
+        if address + length > len(self._table) or not any(
+                self._defined[address:address + length]):
             return Err.ACCESS, b""
-        return Err.NONE, bytes(self._table[address:address + length])
+        out = self._table[address:address + length]
+        lo, hi = self._indirect_span
+        if address < hi and address + length > lo:
+            for a in range(max(address, lo), min(address + length, hi)):
+                ptr = self._indirect.get(a)
+                if ptr is not None:
+                    out[a - address] = self._table[self._pointer(ptr)]
+        return Err.NONE, bytes(out)
+
+    def _pointer(self, at: int) -> int:
+        return int.from_bytes(self._table[at:at + 2], "little")
 
     def write(self, address: int, data: bytes, now: float) -> Err:
-        err, scratch, covered = self._check_write(address, data)
+        err, scratch, covered = self._check_redirected(address, data)
         if err == Err.NONE:
             self._commit(scratch, covered, now)
         return err
 
+    def _check_redirected(self, address: int, data: bytes
+                          ) -> tuple[Err, bytearray | bytes, list[Item]]:
+        """All or nothing: every run of the (redirected) write is checked on the table the runs
+        before it leave."""
+        scratch: bytearray | bytes = self._table
+        covered: list[Item] = []
+        for part_address, part in self._redirect(address, data):
+            err, scratch, part_covered = self._check_write(part_address, part, scratch)
+            if err != Err.NONE:
+                return err, self._table, []
+            covered += part_covered
+        return Err.NONE, scratch, covered
+
+    def _redirect(self, address: int, data: bytes) -> list[tuple[int, bytes]]:
+        """The write as (address, bytes) runs on the real table: Indirect Data bytes go where
+        their Indirect Address points, consecutive pointers joined into one run."""
+        lo, hi = self._indirect_span
+        if not (address < hi and address + len(data) > lo):
+            return [(address, bytes(data))]
+        runs: list[list] = []
+        for k, byte in enumerate(data):
+            ptr = self._indirect.get(address + k)
+            target = address + k if ptr is None else self._pointer(ptr)
+            if runs and runs[-1][0] + len(runs[-1][1]) == target and (ptr is None) == runs[-1][2]:
+                runs[-1][1].append(byte)
+            else:
+                runs.append([target, bytearray([byte]), ptr is None])
+        return [(a, bytes(b)) for a, b, _ in runs]
+
     def reg_write(self, address: int, data: bytes) -> Err:
         """Checked now, applied by ACTION (a second REG_WRITE replaces the first)."""
-        err = self._check_write(address, data)[0]
+        err = self._check_redirected(address, data)[0]
         if err == Err.NONE:
             self._registered = (address, bytes(data))
             self.set("Registered Instruction", 1)
@@ -259,27 +312,32 @@ class Servo:
     # -----------------------------------------------------------------------------------------
     # Write checking: all or nothing.
 
-    def _check_write(self, address: int, data: bytes) -> tuple[Err, bytearray, list[Item]]:
+    def _check_write(self, address: int, data: bytes, base: bytearray | bytes | None = None
+                     ) -> tuple[Err, bytearray, list[Item]]:
+        """(error, the would-be table, the items written) of writing `data` at `address` onto
+        `base` (default: the table)."""
+        base = self._table if base is None else base
         end = address + len(data)
         if not data:
-            return Err.DATA_LENGTH, self._table, []
+            return Err.DATA_LENGTH, base, []
         if end > len(self._table):
-            return Err.ACCESS, self._table, []
+            return Err.ACCESS, base, []
         covered = []
         for it in self._items:
             lo, hi = it.address, it.address + it.size
             if hi <= address or lo >= end:
                 continue
             if lo < address or hi > end:
-                return Err.DATA_LENGTH, self._table, []  # part of a multi-byte item
+                return Err.DATA_LENGTH, base, []  # part of a multi-byte item
             covered.append(it)
         if not covered:
-            return Err.ACCESS, self._table, []  # only undefined addresses
+            return Err.ACCESS, base, []  # only undefined addresses
         if any(it.access == "R" for it in covered):
-            return Err.ACCESS, self._table, []
-        if self.torque_enabled and any(it.memory == "EEPROM" for it in covered):
-            return Err.ACCESS, self._table, []
-        scratch = bytearray(self._table)
+            return Err.ACCESS, base, []
+        if self.torque_enabled and any(it.memory == "EEPROM" or it.name in self._indirect_names
+                                       for it in covered):
+            return Err.ACCESS, base, []  # Indirect Address locks like EEPROM
+        scratch = bytearray(base)
         for it in covered:  # bytes that fall in gaps are ignored
             scratch[it.address:it.address + it.size] = data[it.address - address:
                                                             it.address - address + it.size]
@@ -287,13 +345,13 @@ class Servo:
             value = decode(it, bytes(scratch[it.address:it.address + it.size]))
             lo, hi = value_range(it)
             if not lo <= value <= hi or not self._allowed(it.name, value, scratch):
-                return Err.DATA_RANGE, self._table, []
+                return Err.DATA_RANGE, base, []
         names = {it.name for it in covered}
         if self.watchdog_tripped and names & set(_GOALS) and "Bus Watchdog" not in names:
-            return Err.DATA_RANGE, self._table, []  # goals are read-only after a trip
+            return Err.DATA_RANGE, base, []  # goals are read-only after a trip
         torque = self.profile.item("Torque Enable").address
         if "Torque Enable" in names and scratch[torque] == 1 and self._latched:
-            return Err.RESULT_FAIL, self._table, []  # only REBOOT re-enables (error assumed)
+            return Err.RESULT_FAIL, base, []  # only REBOOT re-enables (error assumed)
         return Err.NONE, scratch, covered
 
     def _allowed(self, name: str, value: int, t: bytearray) -> bool:

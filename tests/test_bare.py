@@ -63,3 +63,32 @@ def test_bare_refuses_an_arm():
                          timeout=60)
     assert run.returncode == 2
     assert "--bare serves servos without an arm: drop --arm" in run.stderr
+
+
+def test_extended_position_turns_and_clear_multi_turn():
+    """Extended Position mode (4): a bare horn turns three times; CLEAR (Clear Multi-Turn)
+    brings Present Position back into one turn once it stands still."""
+    with SimProcess(["--bare", "--baud", "1000000", "--noise", "0"]) as sim:
+        port = PortHandler(sim.port)
+        assert port.openPort() and port.setBaudRate(1_000_000)
+        ph = PacketHandler(2.0)
+        try:
+            assert ph.write1ByteTxRx(port, 1, 11, 4) == (COMM_SUCCESS, 0)  # Extended Position
+            assert ph.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0)
+            goal = 2048 + 3 * 4096 + 500
+            assert ph.write4ByteTxRx(port, 1, 116, goal) == (COMM_SUCCESS, 0)
+            deadline = time.monotonic() + 10.0
+            position = 0
+            while time.monotonic() < deadline:
+                position = ph.read4ByteTxRx(port, 1, 132)[0]
+                if abs(position - goal) <= 2 and ph.read1ByteTxRx(port, 1, 122)[0] == 0:
+                    break
+                time.sleep(0.05)
+            assert abs(position - goal) <= 2
+            assert ph.write1ByteTxRx(port, 1, 64, 0) == (COMM_SUCCESS, 0)
+            time.sleep(0.2)
+            assert ph.clearMultiTurn(port, 1) == (COMM_SUCCESS, 0)
+            after = ph.read4ByteTxRx(port, 1, 132)[0]
+            assert 0 <= after < 4096 and abs(after - (goal % 4096)) <= 3
+        finally:
+            port.closePort()

@@ -84,9 +84,13 @@ def test_ping_and_read():
     assert (st.id, st.error, st.params) == (1, 0, bytes([0xFC, 0x03, 48]))  # 1020, v48
     st = read(bus, 1, 132, 4)
     assert (st.error, int.from_bytes(st.params, "little")) == (0, 2048)
-    assert read(bus, 1, 14, 6).params == bytes(6)  # reserved gap reads as zeros
-    st = read(bus, 1, 140, 8)  # past the table (147 bytes): access error, no data
-    assert (st.error, st.params) == (Err.ACCESS, b"")
+    assert read(bus, 1, 14, 6).error == Err.ACCESS  # a reserved gap alone: undefined
+    assert read(bus, 1, 13, 8).params[1:7] == bytes(6)  # beside defined bytes it reads 0
+    st = read(bus, 1, 140, 8)  # 147 is undefined: read as 0 beside defined bytes
+    assert st.error == 0 and st.params[-1] == 0
+    for address in (148, 300, 580 + 90):  # only undefined addresses, or past the table (662)
+        st = read(bus, 1, address, 4)
+        assert (st.error, st.params) == (Err.ACCESS, b""), address
     assert one(bus, 1, Inst.READ, b"\x84\x00\x04").error == Err.DATA_LENGTH
     assert send(bus, 2, Inst.PING) == []  # nobody has ID 2
     assert send(bus, BROADCAST_ID, Inst.READ, u16(132) + u16(4)) == []  # not on broadcast

@@ -85,9 +85,9 @@ def test_fast_read_firmware_support():
 def test_fast_bulk_read_with_error_block():
     bus = three_servos()
     bus.servo(3).report(readings(hardware_error=0x04, temperature=33), 0.0)  # overheating
-    params = b"\x03" + u16(146) + u16(1) + b"\x01" + u16(144) + u16(8) + b"\x02" + u16(70) + u16(1)
+    params = b"\x03" + u16(146) + u16(1) + b"\x01" + u16(150) + u16(8) + b"\x02" + u16(70) + u16(1)
     data = b"".join(r.data for r in send(bus, BROADCAST_ID, Inst.FAST_BULK_READ, params))
-    assert parse_fast_status(data, [1, 8, 1]) == [
+    assert parse_fast_status(data, [1, 8, 1]) == [  # 150…157: no item there
         (ALERT, 3, bytes([33])), (Err.ACCESS, 1, bytes(8)), (0, 2, b"\x00")]
 
 

@@ -40,6 +40,16 @@ SDK_LAYOUT["XL430-W250"] = [a for a in SDK_LAYOUT["XM430-W350"] if a not in ((38
 # e-manual lists; the profile follows the e-manual.
 SDK_LAYOUT["XL330-M288"] = sorted(SDK_LAYOUT["XM430-W350"] + [(62, 1)])
 EMANUAL_EXTRA = {"XL330-M288": {(60, 1), (147, 1)}}
+# Indirect Address n (2 bytes) and Indirect Data n (1 byte): (address, data, count) blocks, as
+# the SDK's dynamixel_easy_sdk model files place Indirect Address/Data 1 (and the "Read" pair)
+INDIRECT = {"XM430-W350": [(168, 224, 28), (578, 634, 28)],
+            "XL430-W250": [(168, 224, 28), (578, 634, 28)],
+            "XL330-M288": [(168, 224, 28)]}
+
+
+def indirect_layout(model: str) -> set[tuple[int, int]]:
+    return {pair for a, d, n in INDIRECT[model] for k in range(n)
+            for pair in ((a + 2 * k, 2), (d + k, 1))}
 
 # The e-manual's X-series control table: address → (size, name).
 EMANUAL_TABLE = {
@@ -75,7 +85,8 @@ def test_cached():
 def test_layout_matches_sdk_and_emanual(model):
     prof = load_profile(model)
     layout = {(it.address, it.size) for it in prof.items.values()}
-    assert layout == set(SDK_LAYOUT[model]) | EMANUAL_EXTRA.get(model, set())
+    assert layout == (set(SDK_LAYOUT[model]) | EMANUAL_EXTRA.get(model, set())
+                      | indirect_layout(model))
     for addr, (size, name) in EMANUAL_TABLE.items():
         it = prof.item(name)
         assert (it.address, it.size) == (addr, size), name
@@ -239,7 +250,7 @@ def _broken(tmp_path: Path, old: str, new: str, model: str = "XM430-W350") -> Pa
 
 @pytest.mark.parametrize(("old", "new", "key", "expected"), [
     ('addr = 9,   size = 1', 'addr = 8,   size = 1', r"items\[5\]", "address ≥ 9"),  # overlap
-    ('addr = 146, size = 1', 'addr = 147, size = 1', r"items\[50\]", "inside the table"),
+    ('table_bytes = 662', 'table_bytes = 600', r"items\[\d+\]", "inside the table"),
     ('default = 250,', 'default = 255,', r"items\[5\].default", "within 0…254"),
     ('access = "RW", mem = "RAM",    default = 0,     min = 0,        max = 1 },',
      'access = "W",  mem = "RAM",    default = 0,     min = 0,        max = 1 },',
