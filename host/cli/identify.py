@@ -13,8 +13,9 @@ from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file, refus
 DESCRIPTION = """\
 Fit the arm's inertial parameters and each servo's actuator figures to logged runs (`myoarm
 live --log`; play `--motion identify`, an excitation motion, for good estimates). From the
-measured angles (smoothed zero-phase: θ, θ̇, θ̈) and the logged current of the motion-phase
-samples clear of the joints' stops, weighted least squares on the arm's base parameters — the
+measured angles, the servos' Present Velocity (θ̇ and θ̈, smoothed zero-phase) and the logged
+current of the motion-phase samples clear of the joints' stops and reversals, all through one
+5 Hz low-pass, weighted least squares on the arm's base parameters — the
 combinations of link masses, first moments and inertias the joint torques determine (e.g.
 J_L1 + l1²·m_L2) — and, per servo, rotor inertia (kg m²), Coulomb friction as the current
 shows it (N·m), viscous friction (N·m·s/rad) and current offset (A). The result is made
