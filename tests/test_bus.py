@@ -175,7 +175,7 @@ def test_status_errors(bus):
     assert (err.servo_id, err.error, err.text) == (1, 7, "access error")
     err = expect_fault(lambda: bus.write(1, GOAL, 4, 5000), StatusError)
     assert (err.error, err.text) == (4, "data range error") and "ID 1" in str(err)
-    err = expect_fault(lambda: bus.read(1, 200, 2), StatusError)  # past the table
+    err = expect_fault(lambda: bus.read(1, 300, 2), StatusError)  # no item there
     assert err.text == "access error"
     with pytest.raises(ValueError):
         bus.write(1, LED, 1, 256)
@@ -350,6 +350,6 @@ def test_encode_value():
 
 @pytest.mark.parametrize("fast", [False, True])
 def test_sync_read_status_error(bus, fast):
-    res = complete_sync_read(bus, 200, 2, [1, 2], fast)  # past the control table
+    res = complete_sync_read(bus, 300, 2, [1, 2], fast)  # no item there
     assert res.data == {1: None, 2: None}
     assert isinstance(res.failure, StatusError) and res.failure.text == "access error"
