@@ -41,17 +41,19 @@ def test_robotis_easy_sdk_drives_six_xl330s():
     """ROBOTIS' dynamixel_easy_sdk: broadcast ping, torque, goals, readings, on six XL330s."""
     from dynamixel_easy_sdk import Connector
 
-    with SimProcess(["--bare", "--servos", SIX_XL330]) as sim:
+    with SimProcess(["--bare", "--servos", SIX_XL330, "--noise", "0"]) as sim:
+        sim.state()  # serving and warm before the SDK's first broadcast ping
         c = Connector(sim.port, 57600)
         motors = c.createAllMotors()
         assert sorted(m.id for m in motors) == [1, 2, 3, 4, 5, 6]
         for k, m in enumerate(motors):
-            assert m.isTorqueOn() == 0 and abs(m.getPresentPosition() - 2048) <= 2
+            assert m.isTorqueOn() == 0 and m.getPresentPosition() == 2048
             m.enableTorque()
             m.setGoalPosition(1000 + 400 * k)
         time.sleep(1.5)
         for k, m in enumerate(motors):
-            assert abs(m.getPresentPosition() - (1000 + 400 * k)) <= 4
+            # the factory gains are P only: gear friction leaves a few ticks of error
+            assert abs(m.getPresentPosition() - (1000 + 400 * k)) <= 10
             m.disableTorque()
         # a horn turns freely: no gravity, no stop, nothing holds it
         assert all(abs(v) < 1e-6 for v in sim.state()["gravity_torque"])
