@@ -47,12 +47,16 @@ class MotorFigures:
     coulomb_smoothing: float  # rad/s
 
     @property
+    def no_load_torque(self) -> float:
+        """N·m: what the no-load current adds to torque_per_amp × the sensed current; a servo
+        without a current sensor reports load, i.e. motor torque, so nothing."""
+        return self.torque_per_amp * self.no_load_current if self.has_current_sensor else 0.0
+
+    @property
     def coulomb_current_equivalent(self) -> float:
-        """N·m: the Coulomb-like term of torque_per_amp × the sensed current (the gear's
-        Coulomb friction plus the no-load current's share); a servo without a current sensor
-        reports load, i.e. motor torque, so only the friction counts."""
-        extra = self.torque_per_amp * self.no_load_current if self.has_current_sensor else 0.0
-        return self.coulomb_friction + extra
+        """N·m: the Coulomb-like term of torque_per_amp × the sensed current: the gear's
+        Coulomb friction plus the no-load current's share."""
+        return self.coulomb_friction + self.no_load_torque
 
 
 @dataclass(frozen=True)

@@ -150,7 +150,7 @@ def servo_params(profile: Profile, dof: int, zero_ticks: float, direction: int,
     p[P_COULOMB] = m.coulomb_friction
     if a.coulomb_friction is not None:  # the figure as the current shows it: the profile's
         # no-load current first, the gear's friction for the rest
-        no_load = m.coulomb_current_equivalent - m.coulomb_friction
+        no_load = m.no_load_torque
         p[P_COULOMB] = max(0.0, a.coulomb_friction - no_load)
         if a.coulomb_friction < no_load:
             p[P_I_NL] = a.coulomb_friction / m.torque_per_amp

@@ -1,6 +1,7 @@
 """Arms built in code for the tests, independent of the TOML loader."""
 
 import math
+from pathlib import Path
 
 from myoarm.host.model.arm import Arm, Joint, Link
 from myoarm.sim.interface import MotorCommand
@@ -29,3 +30,14 @@ def motor_command(**kw) -> MotorCommand:
                 homing_offset=0)
     base.update(kw)
     return MotorCommand(**base)
+
+
+def config_file(folder: Path, name: str, text: str, *subs: tuple[str, str]) -> Path:
+    """`text` with each (old, new) of `subs` replaced once (old must be there), written to
+    folder/name."""
+    for old, new in subs:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    path = folder / name
+    path.write_text(text)
+    return path

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from builders import config_file
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -61,12 +62,7 @@ def arm():
 
 def write(tmp_path: Path, *subs: tuple[str, str], text: str = GOOD,
           name: str = "fourier.toml") -> Path:
-    for old, new in subs:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    path = tmp_path / name
-    path.write_text(text)
-    return path
+    return config_file(tmp_path, name, text, *subs)
 
 
 # --- the equations ---------------------------------------------------------------------------

@@ -334,13 +334,13 @@ def test_the_emulator_takes_a_servos_figures_from_the_arm_file():
     assert plain[mo.P_COULOMB] == XM.motor.coulomb_friction
     assert plain[mo.P_ARMATURE] == XM.motor.rotor_inertia
 
-    from myoarm.sim.interface import MotorCommand
+    from builders import motor_command
+
     from myoarm.sim.motor import SensorNoise
     from myoarm.sim.plant import Plant
 
     plant = Plant(true_arm(), ENVS["A"], [(XM, 0), (XM, 1)], noise=SensorNoise(0, 0, 0))
-    off = MotorCommand(False, 3, 0, 2048, 0, 0, 885, 800, 0, 0, 100, 1920, 0, 0, 0, 0, 885,
-                       1193, 1023, 0, 4095, 0)
+    off = motor_command(torque_enabled=False)
     for _ in range(40):  # the sensed value settles through its 2 ms filter
         readings = plant.step([off, off])
     unit = XM.item("Present Current").si_factor

@@ -8,6 +8,7 @@ import math
 import pickle
 
 import pytest
+from builders import config_file
 
 from myoarm.host.config import (
     CONFIG_DIR,
@@ -108,7 +109,7 @@ def test_frozen(arm):
 
 
 def test_int_accepted_for_float(tmp_path):
-    arm = load_arm(_write(tmp_path, "arm.toml", ARM_TEXT, ("mass_kg = 0.5", "mass_kg = 1")))
+    arm = load_arm(config_file(tmp_path, "arm.toml", ARM_TEXT, ("mass_kg = 0.5", "mass_kg = 1")))
     assert arm.links[0].mass == 1.0 and isinstance(arm.links[0].mass, float)
 
 
@@ -233,18 +234,9 @@ BAD = [
 # fmt: on
 
 
-def _write(tmp_path, name, text, *subs):
-    for old, new in subs:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 def _load_bad(tmp_path, kind, subs):
     base = {"arm": ARM_TEXT, "motion": MOTION_TEXT, "env": ENV_C_TEXT}[kind]
-    path = _write(tmp_path, f"bad_{kind}.toml", base, *subs)
+    path = config_file(tmp_path, f"bad_{kind}.toml", base, *subs)
     if kind == "arm":
         load_arm(path)
     elif kind == "motion":
@@ -270,7 +262,7 @@ def test_bad_input(tmp_path, kind, subs, key, text):
 def test_missing_motion_joint(tmp_path):
     # a motion that leaves out a moving joint
     start = MOTION_TEXT.index("[joints.J2]")
-    path = _write(tmp_path, "short.toml", MOTION_TEXT[:start])
+    path = config_file(tmp_path, "short.toml", MOTION_TEXT[:start])
     with pytest.raises(ConfigError, match=r"short\.toml: joints\.J2: expected a \[joints\.J2\]"):
         load_motion(path, load_arm(DEFAULT_ARM))
 
@@ -289,7 +281,7 @@ def test_unknown_environment_name():
 
 
 def test_toml_syntax_names_line(tmp_path):
-    path = _write(tmp_path, "syn.toml", "name = 'x'\n\nlinks = [1,\n")
+    path = config_file(tmp_path, "syn.toml", "name = 'x'\n\nlinks = [1,\n")
     with pytest.raises(ConfigError, match=r"syn\.toml: line \d+: expected valid TOML"):
         load_arm(path)
 
@@ -324,7 +316,7 @@ def test_general_arm(tmp_path):
             f'insertion = {{ link = "seg2", phi_deg = {phi}, height_m = {h_i} }}'
         )
     parts[-1] += "\nmax_isometric_force_n = 300\ntendon_slack_length_m = 0.1"
-    arm = load_arm(_write(tmp_path, "five.toml", "\n\n".join(parts) + "\n"))
+    arm = load_arm(config_file(tmp_path, "five.toml", "\n\n".join(parts) + "\n"))
     assert arm.dof == 4 and arm.moving == (1, 2, 3, 4) and len(arm.links) == 5
     assert arm.joints[0].angle == pytest.approx(math.radians(10))
     assert [m.joint for m in arm.muscles] == [2, 2, 2]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import time
 
 import numpy as np
 import pytest
@@ -36,6 +37,13 @@ def test_stops_sit_beyond_the_limits_and_are_an_arm_file_value(tmp_path):
         load_arm(path)
 
 
+def _wait_on_stop(sim, timeout_s: float = 3.0) -> None:
+    """Until the emulator's J1 rests on its upper stop (at most timeout_s)."""
+    deadline = time.monotonic() + timeout_s
+    while sim.state()["stop"][0] != 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def test_three_runs_in_a_row_all_start(tmp_path):
     """servo-demo ends at J1 = +70°; with the torque off the arm falls onto the stop 3° further
     and the next run starts from there: brought back into range under a PWM limit, logged."""
@@ -50,10 +58,7 @@ def test_three_runs_in_a_row_all_start(tmp_path):
             summary = read_log(log).summary
             assert summary["stopped_by"] == "completed"
             notes.append(summary["recovery"])
-            deadline = 50
-            while deadline and sim.state()["stop"][0] != 1:  # limp: it falls onto its stop
-                sim.command("state")
-                deadline -= 1
+            _wait_on_stop(sim)  # limp: it falls onto its stop
             state = sim.state()
             assert state["stop"][0] == 1 and math.degrees(state["q"][0]) == pytest.approx(73.0)
     assert notes[0] is None or "J1" in notes[0]
@@ -70,9 +75,7 @@ def test_a_pose_beyond_the_stops_is_refused(tmp_path):
                    '[[joints]]\njoint = "J1"\nid = 1\nmodel = "XM430-W350"\nzero_ticks = 1707\n'
                    '[[joints]]\njoint = "J2"\nid = 2\nmodel = "XM430-W350"\n')
     with SimProcess(["--arm", "servo-arm", "--env", "B", "--seed", "3"]) as sim:
-        for _ in range(40):  # limp in gravity: onto J1's +73° stop
-            if sim.state()["stop"][0] == 1:
-                break
+        _wait_on_stop(sim)  # limp in gravity: onto J1's +73° stop
         out = io.StringIO()
         with pytest.raises(InputError, match=r"J1 \(ID 1\) reads 10[0-9]\.\d°, beyond its limits "
                                              r"\[-70, 70\]° and the stop 3° past them: check "

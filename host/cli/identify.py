@@ -89,11 +89,12 @@ def run(args: argparse.Namespace) -> int:
     runs = [run_of_log(nominal, path) for path in args.logs]
     ident = identify(nominal, runs)
     name = args.name or f"{nominal.name}-identified"
+    source_text = source.read_text(encoding="utf-8")
     text = identified_arm_text(
-        source.read_text(encoding="utf-8"), ident.arm, name=name,
+        source_text, ident.arm, name=name,
         description=f"{nominal.description} Inertial data and servo figures identified by "
                     "myoarm identify.".strip(),
-        header=_header(nominal, source.read_text(encoding="utf-8"), args.logs, ident))
+        header=_header(nominal, source_text, args.logs, ident))
     load_arm(args.out, text=text)  # the output is a valid arm file, or nothing is written
     with atomic_write(args.out) as fh:
         fh.write(text)

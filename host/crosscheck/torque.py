@@ -384,7 +384,8 @@ def crosscheck_log(arm: Arm, env: Environment, log: Log, truth: Truth | None = N
     moving &= interior(both[:, 0], int(np.ceil(SETTLE_S * ident.rate_hz)))[:, None]
     for j, name in enumerate(joints):
         m = used
-        _, peak[name], _ = rms_pct(ident.tau[m, j], ident.tau[m, j], ref[m, j])
+        ok = np.isfinite(ident.tau[m, j]) & np.isfinite(ref[m, j])
+        peak[name] = float(np.max(np.abs(ref[m, j][ok]))) if ok.any() else math.nan
         ms = m & moving[:, j]
         rs[name], _, _ = rms_pct(id_band[ms, j], servo_band[ms, j], ref[ms, j])
         rsp[name] = 100.0 * rs[name] / peak[name] if peak[name] > 0 else math.nan

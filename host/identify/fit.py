@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,12 @@ from scipy.optimize import minimize
 
 from myoarm.firmware_profiles import Profile
 from myoarm.host.crosscheck.torque import SETTLE_S
-from myoarm.host.dynamics.actuator import ACTUATOR_PARAMETERS, Actuators, actuators_of
+from myoarm.host.dynamics.actuator import (
+    ACTUATOR_PARAMETERS,
+    ACTUATOR_UNITS,
+    Actuators,
+    actuators_of,
+)
 from myoarm.host.dynamics.regressor import (
     joint_torque_regressor,
     parameter_names,
@@ -132,12 +138,12 @@ class Identification:
     runs: tuple[Run, ...]
     filtered: tuple[Filtered, ...]
 
-    def predicted_cur(self, k: int) -> np.ndarray:
-        """The (filtered) current the fitted model predicts for run k, (N, dof)."""
-        f = self.filtered[k]
-        tau = f.arm_columns @ standard_parameters(self.arm) + f.payload
-        a = self.actuators
-        return (tau + f.actuator_columns @ a.vector()) / a.factor
+    @cached_property
+    def predicted_cur(self) -> tuple[np.ndarray, ...]:
+        """Per run, the (filtered) current the fitted model predicts, (N, dof)."""
+        pi, a = standard_parameters(self.arm), self.actuators
+        return tuple((f.arm_columns @ pi + f.payload + f.actuator_columns @ a.vector()) / a.factor
+                     for f in self.filtered)
 
 
 def _fixed_actuator_columns(arm: Arm, envs, base: BaseParameters, prior: Actuators
@@ -351,8 +357,6 @@ def parameter_table(ident: Identification) -> list[dict]:
                      "standard_error": ident.beta_se[k], "held": False})
     nominal = actuators_of(ident.nominal, ident.runs[0].profiles).vector().reshape(-1, 4)
     fitted = ident.actuators.vector().reshape(-1, 4)
-    from myoarm.host.dynamics.actuator import ACTUATOR_UNITS
-
     for j, joint in enumerate(ident.actuators.joints):
         for k, what in enumerate(ACTUATOR_PARAMETERS):
             rows.append({"parameter": f"{what}_{joint}", "unit": ACTUATOR_UNITS[k],

@@ -19,8 +19,8 @@ def fit_quality(ident: Identification) -> dict[str, float]:
     out = {}
     for j, name in enumerate(ident.actuators.joints):
         diff, peak = [], 0.0
-        for k, f in enumerate(ident.filtered):
-            pred = ident.predicted_cur(k)[f.rows]
+        for f, predicted in zip(ident.filtered, ident.predicted_cur, strict=True):
+            pred = predicted[f.rows]
             diff.append(f.cur[f.rows, j] - pred[:, j])
             peak = max(peak, float(np.max(np.abs(f.cur[f.rows, j]))))
         d = np.concatenate(diff)
@@ -77,9 +77,8 @@ def plot_current(ident: Identification, path: Path) -> None:
     fig, axes = plt.subplots(len(joints), 1, figsize=(10, 2.8 * len(joints)), sharex=True,
                              squeeze=False)
     offset = 0.0
-    for k, f in enumerate(ident.filtered):
-        pred = ident.predicted_cur(k)
-        moving = ident.runs[k].use
+    for f, pred, run in zip(ident.filtered, ident.predicted_cur, ident.runs, strict=True):
+        moving = run.use
         t = f.t - f.t[moving][0] + offset
         first = offset == 0.0
         for j, ax in enumerate(axes[:, 0]):

@@ -192,9 +192,10 @@ def _recovery_options(arm, env, hardware: Hardware, profiles) -> dict:
     from myoarm.host.dynamics.statics import holding_torques
 
     need = dict(zip(arm.joint_names, holding_torques(arm, env), strict=True))
+    margin = {jt.name: jt.stop_margin for jt in arm.joints}
     margins, pwm = [], []
     for j, prof in zip(hardware.joints, profiles, strict=True):
-        margins.append(arm.joints[[jt.name for jt in arm.joints].index(j.joint)].stop_margin)
+        margins.append(margin[j.joint])
         m = prof.motor
         frac = RECOVERY_HOLD_FACTOR * need[j.joint] / m.stall_torque + RECOVERY_EXTRA
         pwm.append(int(round(m.pwm_max * min(1.0, frac))))

@@ -80,20 +80,22 @@ class Link:
         return self.body_mass + sum(p.mass for p in self.point_masses)
 
     @property
+    def _body_c(self) -> float:
+        return 0.5 * self.length if self.body_com is None else self.body_com
+
+    @property
     def first_moment(self) -> float:
         """m·c of the whole link about its proximal joint, kg m."""
-        body_c = 0.5 * self.length if self.body_com is None else self.body_com
-        return self.body_mass * body_c + sum(p.mass * p.at for p in self.point_masses)
+        return self.body_mass * self._body_c + sum(p.mass * p.at for p in self.point_masses)
 
     @property
     def inertia_about_joint(self) -> float:
         """Moment of inertia of the whole link about its proximal joint's axis, kg m²."""
-        body_c = 0.5 * self.length if self.body_com is None else self.body_com
         body_i = self.body_inertia
         if body_i is None:
             body_i = self.body_mass * (3.0 * self.radius**2 + self.length**2) / 12.0
         points = sum(p.mass * p.at**2 for p in self.point_masses)
-        return body_i + self.body_mass * body_c**2 + points
+        return body_i + self.body_mass * self._body_c**2 + points
 
     @property
     def com(self) -> float:
