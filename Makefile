@@ -4,7 +4,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo paper test lint bench clean system-deps
+.PHONY: demo paper test lint bench clean system-deps sdk-examples
 
 $(STAMP): pyproject.toml
 	test -d $(VENV) || $(PY) -m venv $(VENV)
@@ -21,6 +21,10 @@ paper: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check host sim bench firmware_profiles configs tests
 	$(BIN)/python -m pytest
+
+# ROBOTIS' own Protocol 2.0 examples against bare emulated servos; SDK= a DynamixelSDK checkout.
+sdk-examples: $(STAMP)
+	$(BIN)/python tests/sdk_examples.py $(SDK)
 
 bench: $(STAMP)
 	$(BIN)/myoarm bench estimator
