@@ -4,7 +4,8 @@ The first line of stdout is the device path. After it, stdin is a control channe
 a line, each answered by one JSON line on stdout (tests and the host's child-process backend
 use it for ground truth and faults on demand):
 
-    state                    true joint angles/rates/torques, simulated and wall time, counters
+    state                    true joint angles/rates/torques, simulated and wall time, counters,
+                             and cpu_s: the emulator's own CPU seconds so far
     drop P | corrupt P       fraction (0…1) of replies dropped / sent with a bad CRC
     latency S                seconds added before every reply
     silence ID | unsilence ID    a servo stops / resumes answering

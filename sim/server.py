@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import random
+import resource
 import select
 import time
 import tty
@@ -310,4 +311,11 @@ class EmulatorServer:
             "gravity_torque": [float(x) for x in p.gravity_torque()],
             "stop": [int(x) for x in p.contact()],  # −1/+1 on the lower/upper stop, 0 off
             "stats": vars(self.stats).copy(),
+            "cpu_s": process_cpu_s(),  # this process's own CPU seconds, user + system
         }
+
+
+def process_cpu_s() -> float:
+    """CPU seconds this process has used so far (user + system, from its own rusage)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
