@@ -13,14 +13,17 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from myoarm.host.io.argtypes import positive_rate
+from myoarm.host.io.limits import MAX_ESTIMATE_SAMPLES, shown
 
 PROG = "myoarm"
-MAX_SAMPLES = 10_000_001  # one motion at most this many samples (guards --rate typos)
+MAX_SAMPLES = MAX_ESTIMATE_SAMPLES  # one motion at most this many samples (memory: ≈ 0.7 GB)
 FORCE_VELOCITY_CHOICES = ("hill", "thesis-eq8")
 
 
 def one_line(text: str) -> str:
-    return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
+    """One line, safe for a terminal: line breaks joined with '; ', control characters
+    escaped (a name in a file may hold any)."""
+    return shown("; ".join(part.strip() for part in str(text).splitlines() if part.strip()))
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -139,8 +142,8 @@ def load_inputs(args: argparse.Namespace) -> Inputs:
     n = math.floor(args.rate * motion.duration + 1e-9) + 1
     if n > MAX_SAMPLES:
         raise InputError(
-            f"--rate {args.rate:g} Hz over {motion.duration:g} s gives {n} samples; "
-            f"at most {MAX_SAMPLES} are allowed"
+            f"--rate {args.rate:g} Hz over {motion.duration:g} s gives {n:,} samples; "
+            f"at most {MAX_SAMPLES:,} are allowed (docs/formats.md, \"Input limits\")"
         )
     return Inputs(arm=arm, motion=motion, rate=args.rate, options=estimator_options(args))
 

@@ -8,6 +8,8 @@ SI dataclasses of arm.py. Every failure is a one-line ConfigError naming the fil
 from __future__ import annotations
 
 import math
+import os
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +40,29 @@ from myoarm.host.muscles.paths import path_geometry, path_length_and_moment_arm
 
 DEFAULT_ARM = builtin_file("arm", "miyabe1997")  # the thesis arm
 
+MAX_CONFIG_BYTES = 1 << 20  # a configuration file (docs/formats.md, "Input limits")
 REST_LENGTH_TOL = 1e-4  # m: rest_length_m vs the geometric path length at rest_angle_deg
 ANGLE_TOL_DEG = 1e-9  # deg: range checks tolerate the round trip through radians
+
+
+def config_file(path: PathLike) -> Path:
+    """`path` when it is a regular file of at most MAX_CONFIG_BYTES (what read_toml reads
+    whole: a FIFO would block it, /dev/zero never end); a ConfigError otherwise. A missing file
+    is left to read_toml, which says so."""
+    file = Path(path)
+    try:
+        st = os.stat(file)
+    except OSError:
+        return file
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(file, "", "a TOML file", "a directory")
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(file, "", "a TOML file (a regular file)",
+                          "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device or socket")
+    if st.st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(file, "", f"at most {MAX_CONFIG_BYTES:,} bytes",
+                          f"{st.st_size:,} bytes")
+    return file
 
 
 def within_deg(x: float, lo: float, hi: float) -> bool:
@@ -53,7 +76,8 @@ def within_deg(x: float, lo: float, hi: float) -> bool:
 def load_arm(path: PathLike = DEFAULT_ARM, *, text: str | None = None) -> Arm:
     """Load and check an arm file, or a built-in arm by name (docs/formats.md, "Arm file");
     with `text`, that text as the file `path` (a log's copy of the arm it was recorded with)."""
-    file, spec = load(path if text is not None else resolve("arm", path), ArmSpec, text)
+    file, spec = load(path if text is not None else config_file(resolve("arm", path)), ArmSpec,
+                      text)
     _unique(file, "joints", [j.name for j in spec.joints] + [spec.tip], "a joint (or tip) name")
     _unique(file, "links", [li.name for li in spec.links], "a link name")
     _unique(file, "muscles", [m.name for m in spec.muscles], "a muscle name")
@@ -297,7 +321,7 @@ def _check_rest_lengths(file: Path, arm: Arm, spec: ArmSpec) -> None:
 
 def load_environment(spec: PathLike) -> Environment:
     """An environment: a built-in name ("A", "B", "C") or a file path."""
-    file, env = load(resolve("env", spec), EnvSpec)
+    file, env = load(config_file(resolve("env", spec)), EnvSpec)
     if len(env.gravity_m_s2) != 3:
         raise ConfigError(
             file, "gravity_m_s2", "3 numbers [x, y, z] in m/s²", repr(env.gravity_m_s2)

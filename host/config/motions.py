@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from myoarm.host.config.builtin import builtin_file, resolve
-from myoarm.host.config.load import ANGLE_TOL_DEG, within_deg
+from myoarm.host.config.load import ANGLE_TOL_DEG, config_file, within_deg
 from myoarm.host.config.schema import (
     FourierMotionSpec,
     MotionSpec,
@@ -34,7 +34,7 @@ REST_TOL_DEG = 1e-6  # deg: Σ k·a_k and Σ k²·b_k of a Fourier motion must v
 def load_motion(path: PathLike, arm: Arm) -> Motion:
     """A motion for exactly the arm's moving joints, in their order, radians: eq. 25
     (`kind = "cosine"`, the default) or a finite Fourier series (`kind = "fourier"`)."""
-    file = Path(resolve("motion", path))
+    file = config_file(resolve("motion", path))
     data = read_toml(file)
     kind = data.get("kind", "cosine")
     if not isinstance(kind, str) or kind not in MOTION_KINDS:

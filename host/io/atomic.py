@@ -8,7 +8,9 @@ any exception the temporary file is removed and the destination is left untouche
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -26,11 +28,18 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
     """
     dest = Path(path)
     directory = dest.parent if str(dest.parent) else Path(".")
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=TEMP_PREFIX + dest.name + ".",
-        suffix=dest.suffix if suffix is None else suffix,
-        dir=directory,
-    )
+    if _read_only(dest):
+        # a rename would replace it all the same: keep the protection the user gave it
+        raise PermissionError(errno.EACCES, "Permission denied (the file is read-only)",
+                              str(dest))
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=TEMP_PREFIX + dest.name + ".",
+            suffix=dest.suffix if suffix is None else suffix,
+            dir=directory,
+        )
+    except OSError as err:
+        raise _naming(err, dest, None) from None
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -39,11 +48,32 @@ def atomic_path(path: str | os.PathLike[str], suffix: str | None = None) -> Iter
             os.fsync(fh.fileno())
         _copy_mode(tmp)
         os.replace(tmp, dest)
-    except BaseException:
+    except BaseException as err:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        if isinstance(err, OSError):
+            raise _naming(err, dest, tmp) from None
         raise
     fsync_dir(directory)
+
+
+def _read_only(path: Path) -> bool:
+    """An existing file nobody may write to (its mode, so also when running as root)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return stat.S_ISREG(st.st_mode) and not st.st_mode & 0o222
+
+
+def _naming(err: OSError, dest: Path, tmp: Path | None) -> OSError:
+    """The error with the destination as its file, when it named the hidden temporary file
+    (or nothing): the user asked for `dest` and has never heard of the other."""
+    hidden = err.filename is None or (tmp is not None and str(err.filename) == str(tmp)) \
+        or Path(str(err.filename)).name.startswith(TEMP_PREFIX)
+    if not hidden or not err.strerror:
+        return err
+    return type(err)(err.errno, err.strerror, str(dest))
 
 
 @contextlib.contextmanager

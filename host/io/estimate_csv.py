@@ -23,12 +23,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
 from myoarm.host.io.atomic import atomic_write
 from myoarm.host.model.arm import Arm
+
+WRITE_CHUNK_ROWS = 4096  # rows turned into text at a time
 
 # (column prefix, MuscleStates field) per muscle, in column order.
 MUSCLE_FIELDS: tuple[tuple[str, str], ...] = (
@@ -101,20 +104,30 @@ def _block(states: Any, field: str, shape: tuple[int, int]) -> np.ndarray:
 def write_estimate_csv(path: str | os.PathLike[str], arm: Arm, states: Any) -> Path:
     """Write `states` (a MuscleStates or anything with its fields) to `path` atomically."""
     cols = estimate_columns(arm)
-    data = estimate_matrix(arm, states)
+    estimate_matrix(arm, _rows(states, 0, 0))  # the shapes, before the file is created
+    flags = np.asarray(states.flags)
+    if flags.dtype.kind not in "iub":
+        flags = np.asarray(flags, dtype=float)
+        if not np.all(np.isfinite(flags)) or np.any(flags != np.round(flags)):
+            raise ValueError("flags must be finite integers")
     is_flag = [c.startswith("flags_") for c in cols]
-    flag_values = data[:, is_flag]
-    if not np.all(np.isfinite(flag_values)) or np.any(flag_values != np.round(flag_values)):
-        raise ValueError("flags must be finite integers")
     row_fmt = ",".join("%d" if f else "%r" for f in is_flag) + "\n"
-    rows = data.tolist()  # Python floats: %r gives the shortest exact repr, 'nan', 'inf'
+    n = np.asarray(states.t).shape[0]
     path = Path(path)
     with atomic_write(path, "w", newline="") as fh:
         fh.write(",".join(cols) + "\n")
-        chunk = 4096
-        for start in range(0, len(rows), chunk):
-            fh.write("".join(row_fmt % tuple(r) for r in rows[start : start + chunk]))
+        # a chunk of rows at a time, as Python floats (%r: the shortest exact repr, 'nan',
+        # 'inf'): the whole table as one matrix and one list would take ~1.5 kB a row
+        for start in range(0, n, WRITE_CHUNK_ROWS):
+            rows = estimate_matrix(arm, _rows(states, start, start + WRITE_CHUNK_ROWS)).tolist()
+            fh.write("".join(row_fmt % tuple(r) for r in rows))
     return path
+
+
+def _rows(states: Any, start: int, stop: int) -> Any:
+    """The fields estimate_matrix reads, rows start:stop."""
+    names = ["t"] + [f for _, f in JOINT_FIELDS] + [f for _, f in MUSCLE_FIELDS]
+    return SimpleNamespace(**{f: np.asarray(getattr(states, f))[start:stop] for f in names})
 
 
 def read_estimate_csv(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

@@ -41,6 +41,7 @@ from myoarm.host.dynamics.motion import (
 )
 from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params
 from myoarm.host.errors import InputError
+from myoarm.host.io.limits import MAX_RUN_CYCLES
 from myoarm.host.model import Motion
 from myoarm.host.model.arm import Arm, Environment, FourierMotion
 
@@ -102,6 +103,20 @@ def _nm(x: float) -> str:
     return f"{x:.2f}" if abs(x) < 0.095 else f"{x:.1f}"
 
 
+def check_cycles(motion: Motion, rate_hz: float) -> float:
+    """The run's cycles, duration × rate, at most MAX_RUN_CYCLES (docs/formats.md, "Input
+    limits"): checked before the motion is sampled at that rate, and so that the log the run
+    writes stays within what `myoarm replay` takes; an InputError beyond."""
+    cycles = float(motion.duration) * float(rate_hz)
+    if not cycles <= MAX_RUN_CYCLES:
+        raise InputError(
+            f"motion {motion.name!r} played in {float(motion.duration):g} s at {float(rate_hz):g} "
+            f"Hz is {cycles:.4g} cycles; a run has at most {MAX_RUN_CYCLES:,} (duration × rate, "
+            f"{MAX_RUN_CYCLES / DEFAULT_RATE_HZ / 60:g} min at {DEFAULT_RATE_HZ:g} Hz: "
+            "docs/formats.md, \"Input limits\"): a shorter --duration or a lower --rate")
+    return cycles
+
+
 def check_times(motion: Motion, rate_hz: float = DEFAULT_RATE_HZ) -> np.ndarray:
     """The sample times `check_motion` uses, s: the loop's grid from 0 to T, and T; with eq. 25
     also T/2 (its peak speed), with a Fourier motion its first period densely (the others
@@ -125,6 +140,7 @@ def check_motion(
     """Check `motion` against one servo profile per moving joint (or its model name)."""
     if not (math.isfinite(margin) and margin >= 0.0):
         raise ValueError(f"margin must be a finite fraction >= 0, got {margin}")
+    check_cycles(motion, rate_hz)
     profs = _resolve(arm, profiles)
     t = check_times(motion, rate_hz)
     q, qd, qdd = motion_samples(motion, t)
