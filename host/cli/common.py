@@ -169,6 +169,35 @@ def check_output_file(path: Path) -> None:
         raise NotADirectoryError(20, "not a directory", str(parent))
 
 
+def same_file(a: Path, b: Path) -> bool:
+    """`a` and `b` name one file: the same path once links are resolved, or (both existing)
+    the same inode, e.g. a hard link."""
+    import os
+
+    try:
+        if os.path.samefile(a, b):
+            return True
+    except OSError:
+        pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_distinct(outputs: list[tuple[str, Path]], inputs: list[tuple[str, Path]]) -> None:
+    """No output is an input of the command, nor another of its outputs; `outputs` and
+    `inputs` are (what it is, e.g. "--csv", its path) pairs. InputError naming both."""
+    from myoarm.host.errors import InputError
+
+    for k, (label, out) in enumerate(outputs):
+        for other, path in inputs:
+            if same_file(out, path):
+                raise InputError(f"{label} {out}: that is {other}, an input of this command "
+                                 "(not overwriting it)")
+        for other, path in outputs[:k]:
+            if same_file(out, path):
+                raise InputError(f"{label} {out}: the same file as {other} {path} (one "
+                                 "output would replace the other)")
+
+
 def refuse_existing(path: Path, force: bool) -> None:
     """An output that is already there is replaced only when asked (--force)."""
     if path.exists() and not force:

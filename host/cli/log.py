@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file
+from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file, same_file
 
 EPILOG = """\
 LOG is a myoarm-log/1 file (JSON Lines) as `myoarm live` writes it; a log cut short by a
@@ -20,7 +20,8 @@ CSV columns, in this order (joint names from the log; J1, J2 for the thesis arm)
                             servos without a current sensor
   missing            0/1    1 when any joint's reading is missing in that cycle
 A value that did not arrive is nan. Exit status 2 (one line on stderr) for a file that is
-not a myoarm log, an unreadable LOG or an unwritable OUT."""
+not a myoarm log (also a 0-byte file, or cycles whose time does not increase: what replay
+refuses), an unreadable LOG, or an OUT that is LOG itself or cannot be written."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,17 +48,18 @@ def run(args: argparse.Namespace) -> int:
     from myoarm.host.errors import InputError
     from myoarm.host.recording.export import describe, write_csv
     from myoarm.host.recording.log import read_log
+    from myoarm.host.recording.reader import check_cycle_times, require_header
 
     if args.csv is not None:
         check_output_file(args.csv)
-        if args.csv.resolve() == args.log.resolve():
+        if same_file(args.csv, args.log):
             raise InputError(f"--csv {args.csv}: that is the log itself")
     log = read_log(args.log)
+    require_header(log)  # a 0-byte file is no complete log
+    check_cycle_times(log)  # what replay refuses is no complete log either
     if args.csv is None:
         print(describe(log))
         return 0
-    if not log.joints:  # cut inside the header: no columns to write
-        raise InputError(f"{args.log}: {log.truncation}: no joints known, nothing to export")
     args.csv.parent.mkdir(parents=True, exist_ok=True)
     rows = write_csv(log, args.csv)
     if log.truncated:

@@ -12,6 +12,7 @@ from myoarm.host.cli.common import (
     HelpFormatter,
     add_estimator_argument,
     arm_help,
+    check_distinct,
     check_output_dir,
     check_output_file,
     estimator_options,
@@ -61,6 +62,14 @@ Outputs (one of --view, --out, --csv; --mot and --sto may be added to any, or gi
                  pose greyed; --video also writes an MP4
   --view         a live window looping the replay in A, B, C (and --env); keys as in
                  'myoarm view' (space, arrows, 1/2/3, 0, G ghost, R, Esc)
+Side files of a log (the torque cross-check, docs/formats.md), named after the output:
+  <stem>-torque.csv, <stem>-torque.png, <stem>-torque.json beside --csv FILE (<stem> its
+  name without the extension; else beside --sto, else --mot), or DIR/torque.csv, .png, .json
+  with --out DIR; none with --view alone. They replace earlier ones of that name.
+Inputs are never overwritten: no output may be LOG, the --arm or --env file or the log's
+truth file, nor another output (e.g. --csv x.csv --sto x.csv, or --csv x-torque.csv beside
+--sto x.sto). Limits (docs/formats.md, "Input limits"): a log at most 1 GiB and 2,000,000
+cycles, a CSV or .mot at most 512 MiB and 5,000,000 rows, the grid at most 1,000,000 samples.
 Everything is checked before the first file is written; all files are written atomically."""
 
 
@@ -142,9 +151,10 @@ def _check_arguments(args: argparse.Namespace) -> None:
                 raise InputError(f"{flag} only applies with --out DIR")
         if args.size is not None and not args.view:
             raise InputError("--size only applies with --out DIR or --view")
-    for path in (args.csv, args.sto, args.video):
+    for path in (args.csv, args.sto, args.mot, args.video):
         if path is not None:
             check_output_file(path)
+    check_distinct(named_outputs(args), [("LOG", args.source)])
     if args.out is not None:
         check_output_dir(args.out)
     if args.video is not None:
@@ -156,7 +166,33 @@ def _check_arguments(args: argparse.Namespace) -> None:
     if not args.source.is_file():
         if args.source.is_dir():
             raise InputError(f"{args.source}: is a directory, expected a log, .csv or .mot")
-        raise FileNotFoundError(2, "No such file or directory", str(args.source))
+        if not args.source.exists():
+            raise FileNotFoundError(2, "No such file or directory", str(args.source))
+        # a FIFO or a device: load_source says what it is (and never opens it)
+
+
+def named_outputs(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    """The output files asked for on the command line, (option, path)."""
+    return [(flag, path) for flag, path in (("--csv", args.csv), ("--sto", args.sto),
+                                            ("--mot", args.mot), ("--video", args.video))
+            if path is not None]
+
+
+def check_all_outputs(args: argparse.Namespace, arm, env, source) -> None:
+    """Every output, side files included, against each other and every input (the source,
+    the arm and environment files, the log's truth file): before any work."""
+    inputs = [("LOG", args.source)]
+    inputs += [(what, Path(obj.source)) for what, obj in (("the --arm file", arm),
+                                                           ("the --env file", env))
+               if getattr(obj, "source", None) is not None]
+    outputs = named_outputs(args)
+    if source.log is not None:
+        truth = source.log.metadata.emulator_truth
+        if truth is not None:
+            inputs.append(("the log's truth file", source.path.parent / truth))
+        outputs += [(f"the torque cross-check's {kind}", path)
+                    for kind, path in torque_check_paths(args).items()]
+    check_distinct(outputs, inputs)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -168,6 +204,9 @@ def run(args: argparse.Namespace) -> int:
     source = load_source(args.source, arm)
     spec = args.env if args.env is not None else default_env(source)
     env = load_environment(spec)
+    check_all_outputs(args, arm, env, source)
+    if args.view:
+        check_view_span(source)
     options = estimator_options(args)
     states, extras = replay(arm, env, source, options=options)
     written = []
@@ -196,21 +235,43 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def torque_check_dir(args: argparse.Namespace) -> Path | None:
-    """Where a log's torque cross-check goes: --out DIR, else beside --csv / --sto (None with
-    --view alone: the figures are printed)."""
+def torque_check_place(args: argparse.Namespace) -> tuple[Path, str] | None:
+    """(folder, stem) of a log's torque cross-check, named after the output: DIR and "torque"
+    with --out DIR, else the folder of --csv (or --sto, or --mot) and "<its stem>-torque";
+    None with --view alone (the figures are printed)."""
     if args.out is not None:
-        return args.out
+        return args.out, "torque"
     for path in (args.csv, args.sto, args.mot):
         if path is not None:
-            return path.parent
+            return path.parent, f"{path.stem}-torque"
     return None
 
 
+def torque_check_paths(args: argparse.Namespace) -> dict[str, Path]:
+    """The cross-check's files, by kind (csv, png, json); empty when none are written."""
+    place = torque_check_place(args)
+    if place is None:
+        return {}
+    folder, stem = place
+    return {kind: folder / f"{stem}.{kind}" for kind in ("csv", "png", "json")}
+
+
+def check_view_span(source) -> None:
+    """The window animates the source from t = 0 at 200 frames/s: at most MAX_VIEW_SECONDS."""
+    from myoarm.host.errors import InputError
+    from myoarm.host.io.limits import MAX_VIEW_SECONDS
+
+    last = float(source.t[-1])
+    if last > MAX_VIEW_SECONDS:
+        raise InputError(f"{source.path}: --view animates 0 … {last:g} s; at most "
+                         f"{MAX_VIEW_SECONDS:g} s (docs/formats.md, \"Input limits\"): "
+                         "use --csv or --out with --times")
+
+
 def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
-    """The torque cross-check of a replayed log (myoarm.host.crosscheck):
-    <log stem>-torque.csv/.png/.json — against the emulator's truth when the log names one (sim
-    runs record it)."""
+    """The torque cross-check of a replayed log (myoarm.host.crosscheck), in the files of
+    `torque_check_paths` — against the emulator's truth when the log names one (sim runs
+    record it)."""
     from myoarm.host.crosscheck import crosscheck_log, read_truth, write_crosscheck
     from myoarm.host.errors import InputError
 
@@ -229,10 +290,10 @@ def write_torque_check(arm, env, log, args: argparse.Namespace) -> list[Path]:
         for j in check.joints)
     print(f"torque cross-check (RMS of ID torque minus the other, % of peak): {figures}",
           file=sys.stderr)
-    out = torque_check_dir(args)
-    if out is None:
+    place = torque_check_place(args)
+    if place is None:
         return []
-    paths = write_crosscheck(check, out, stem=f"{log.path.stem}-torque",
+    paths = write_crosscheck(check, place[0], stem=place[1],
                              title=f"{log.path.name}: torque cross-check")
     return [paths["png"], paths["csv"], paths["json"]]
 

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import math
 import os
+from array import array
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +40,11 @@ import numpy as np
 
 from myoarm.host.errors import InputError
 from myoarm.host.io.atomic import atomic_write
+from myoarm.host.io.limits import MAX_TABLE_BYTES, MAX_TABLE_ROWS, count_lines, input_file
 from myoarm.host.model.arm import Arm
+
+HEADER_ALLOWANCE = 1000  # lines of a table that are not samples: the header, blank lines
+MAX_MOT_HEADER_LINES = HEADER_ALLOWANCE  # a .mot without 'endheader' by then is none
 
 # (state name in the model, MuscleStates field) per muscle: Millard2012EquilibriumMuscle's
 STO_FIELDS: tuple[tuple[str, str], ...] = (
@@ -66,39 +72,53 @@ def _number(path: Path, lineno: int, col: str, text: str) -> float:
     return v
 
 
-def _check_time(path: Path, t: np.ndarray, linenos: list[int], col: str) -> None:
+def _check_time(path: Path, t: np.ndarray, linenos, col: str) -> None:
     bad = np.flatnonzero(np.diff(t) <= 0.0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise InputError(f"{path}: line {linenos[i]}, column {col!r}: time {t[i]!r} does not "
-                         f"increase (previous {t[i - 1]!r})")
+        raise InputError(f"{path}: line {linenos[i]}, column {col!r}: time {float(t[i])!r} "
+                         f"does not increase (previous {float(t[i - 1])!r})")
+
+
+def _table_lines(path: Path) -> Iterator[tuple[int, str]]:
+    """(line number, text) of an angle CSV or .mot, a line at a time, after the checks of
+    docs/formats.md, "Input limits": a regular file of at most MAX_TABLE_BYTES and
+    MAX_TABLE_ROWS lines (counted before a row is parsed)."""
+    input_file(path, f"{path.suffix or 'table'} file", MAX_TABLE_BYTES)
+    lines = count_lines(path)
+    if lines > MAX_TABLE_ROWS + HEADER_ALLOWANCE:
+        raise InputError(f"{path}: {lines:,} lines; at most {MAX_TABLE_ROWS:,} rows of samples "
+                         "(docs/formats.md, \"Input limits\")")
+    try:
+        with open(path, encoding="utf-8", newline=None) as fh:
+            yield from enumerate((line.rstrip("\n") for line in fh), start=1)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
 
 
 def read_angles_csv(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     """(t (N,) s, q (N, dof) rad, NaN where missing) from a ``t,q_<J>…`` CSV."""
     path = Path(path)
     want = angles_csv_columns(arm)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read: {exc}") from None
-    if not lines or not lines[0].strip():
+    lines = _table_lines(path)
+    first = next(lines, (1, ""))[1]
+    if not first.strip():
         raise InputError(f"{path}: line 1: empty, expected the header {','.join(want)}")
-    header = [c.strip() for c in lines[0].lstrip("\ufeff").split(",")]
+    header = [c.strip() for c in first.lstrip("\ufeff").split(",")]
     if header != want:
         raise InputError(f"{path}: line 1: header {','.join(header)!r} is not "
                          f"{','.join(want)!r} (joint names from the arm file)")
-    rows, linenos = [], []
-    for k, line in enumerate(lines[1:], start=2):
+    values, linenos = array("d"), array("q")
+    for k, line in lines:
         if not line.strip():
             continue
         fields = line.split(",")
         if len(fields) != len(want):
             raise InputError(f"{path}: line {k}: {len(fields)} values, the header has "
                              f"{len(want)}")
-        rows.append([_number(path, k, c, f) for c, f in zip(want, fields, strict=True)])
+        values.extend(_number(path, k, c, f) for c, f in zip(want, fields, strict=True))
         linenos.append(k)
-    data = np.array(rows, dtype=float).reshape(len(rows), len(want))
+    data = np.frombuffer(values, dtype=float).reshape(len(linenos), len(want))
     _check_time(path, data[:, 0], linenos, "t")
     return data[:, 0].copy(), data[:, 1:].copy()
 
@@ -106,13 +126,10 @@ def read_angles_csv(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray,
 def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     """(t (N,) s, q (N, dof) rad) from an OpenSim .mot file (see the module docstring)."""
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read: {exc}") from None
+    lines = _table_lines(path)
     in_degrees = True
     end = None
-    for k, line in enumerate(lines):
+    for k, line in lines:
         s = line.strip()
         if s.lower() == "endheader":
             end = k
@@ -123,16 +140,18 @@ def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.nda
                 raise InputError(f"{path}: line {k + 1}: inDegrees must be yes or no, got "
                                  f"{val!r}")
             in_degrees = val == "yes"
+        if k > MAX_MOT_HEADER_LINES:
+            break
     if end is None:
         raise InputError(f"{path}: no 'endheader' line: not an OpenSim .mot file")
-    k = end + 1
-    while k < len(lines) and not lines[k].strip():
-        k += 1
-    if k >= len(lines):
-        raise InputError(f"{path}: line {end + 2}: no column-name row after endheader")
-    names = lines[k].split()
+    names = None
+    for k, line in lines:
+        if line.strip():
+            names, header_line = line.split(), k
+            break
+    if names is None:
+        raise InputError(f"{path}: line {end + 1}: no column-name row after endheader")
     lower = [n.lower() for n in names]
-    header_line = k + 1
     if "time" not in lower:
         raise InputError(f"{path}: line {header_line}: no 'time' column in {names}")
     index = [lower.index("time")]
@@ -144,17 +163,17 @@ def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.nda
             raise InputError(f"{path}: line {header_line}: {what} column named {j!r} or "
                              f"'/jointset/{j}/{j}/value' (case-insensitive) among {names}")
         index.append(hits[0])
-    rows, linenos = [], []
-    for n, line in enumerate(lines[k + 1:], start=k + 2):
+    values, linenos = array("d"), array("q")
+    for n, line in lines:
         if not line.strip():
             continue
         fields = line.split()
         if len(fields) != len(names):
             raise InputError(f"{path}: line {n}: {len(fields)} values, {len(names)} columns")
-        rows.append([_number(path, n, "t" if i == index[0] else names[i], fields[i])
-                     for i in index])
+        values.extend(_number(path, n, "t" if i == index[0] else names[i], fields[i])
+                      for i in index)
         linenos.append(n)
-    data = np.array(rows, dtype=float).reshape(len(rows), len(index))
+    data = np.frombuffer(values, dtype=float).reshape(len(linenos), len(index))
     _check_time(path, data[:, 0], linenos, names[index[0]])
     q = data[:, 1:].copy()
     if in_degrees:

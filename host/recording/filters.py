@@ -21,9 +21,11 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from myoarm.host.errors import InputError
+from myoarm.host.io.limits import MAX_GRID_SAMPLES
 
 QUANTUM_RAD = math.radians(0.088)  # one position count of the XM430/XL430
 MAX_GAP_S = 0.050  # gaps (between finite samples) up to this long are bridged linearly
+SPLIT_GAP_S = 1.0  # no sample for longer than this: the grid is split, not stretched over it
 POLYORDER = 3
 WINDOW_S = 0.080  # default Savitzky–Golay window: ≈ 80 ms of samples (16 at 200 Hz → 17)
 
@@ -35,10 +37,26 @@ def _check_rate(rate_hz: float) -> float:
     return rate
 
 
-def resample_uniform(t, q, rate_hz: float, max_gap_s: float = MAX_GAP_S):
+def grid_pieces(t: np.ndarray, rate: float, split_gap_s: float) -> list[tuple[int, int, int]]:
+    """[a, b) index ranges of the samples t split wherever no sample comes for more than
+    `split_gap_s`, each with the size of its grid at `rate` (from t[a] up to t[b - 1])."""
+    cuts = (np.flatnonzero(np.diff(t) > split_gap_s) + 1).tolist()
+    bounds = [0, *cuts, int(t.size)]
+    return [(a, b, int(math.floor((t[b - 1] - t[a]) * rate + 1e-9)) + 1)
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def resample_uniform(t, q, rate_hz: float, max_gap_s: float = MAX_GAP_S,
+                     split_gap_s: float = SPLIT_GAP_S, max_samples: int = MAX_GRID_SAMPLES):
     """Angles q (N, dof) at times t (N,), NaN where missing, onto a uniform grid at rate_hz.
 
-    Returns (t_u, q_u, gap_mask): t_u from t[0] in steps of 1/rate_hz up to t[-1]; q_u (M, dof)
+    The grid never covers a stretch without samples: where none comes for more than
+    max(split_gap_s, max_gap_s) the samples are split into pieces, each with a grid of its own
+    from its first sample, and one NaN sample 1/rate_hz after a piece's end marks the split.
+    More than `max_samples` grid samples in all is an InputError, raised before any is made.
+
+    Returns (t_u, q_u, gap_mask): t_u from t[0] in steps of 1/rate_hz up to t[-1] (per piece);
+    q_u (M, dof)
     linearly interpolated between the neighbouring finite samples of each joint when those are
     at most `max_gap_s` apart (so an isolated missing sample at 200 Hz, a 10 ms gap, is bridged);
     NaN elsewhere, including before a joint's first and after its last finite sample.
@@ -57,11 +75,23 @@ def resample_uniform(t, q, rate_hz: float, max_gap_s: float = MAX_GAP_S):
         raise InputError("time holds NaN or inf")
     if np.any(np.diff(t) <= 0.0):
         i = int(np.argmax(np.diff(t) <= 0.0)) + 1
-        raise InputError(f"time is not strictly increasing at sample {i} (t={t[i]!r})")
+        raise InputError(f"time is not strictly increasing at sample {i} (t={float(t[i])!r})")
     if np.any(np.isinf(q)):
         raise InputError("angles hold inf")
-    n = int(math.floor((t[-1] - t[0]) * rate + 1e-9)) + 1
-    t_u = t[0] + np.arange(n) / rate
+    pieces = grid_pieces(t, rate, max(split_gap_s, max_gap_s))  # a bridged gap is never split
+    total = sum(n for _, _, n in pieces) + len(pieces) - 1
+    if total > max_samples:
+        covered = sum(float(t[b - 1] - t[a]) for a, b, _ in pieces)
+        raise InputError(f"{total:,} grid samples at {rate:g} Hz over the {covered:g} s that "
+                         f"hold samples; at most {max_samples:,} (docs/formats.md, \"Input "
+                         "limits\")")
+    parts = []
+    for k, (a, _, n) in enumerate(pieces):
+        parts.append(t[a] + np.arange(n) / rate)
+        if k + 1 < len(pieces):  # one empty sample after the piece: the split shows as a gap
+            parts.append(parts[-1][-1:] + 1.0 / rate)
+    t_u = np.concatenate(parts)
+    n = t_u.size
     q_u = np.full((n, q.shape[1]), np.nan)
     for j in range(q.shape[1]):
         ok = np.isfinite(q[:, j])

@@ -17,7 +17,12 @@ Anything else is one InputError naming the file and what was expected.
 1. uniform resample (myoarm.host.recording.filters.resample_uniform) at the source's median sample
    rate, 1 / median(Δt) over all its samples, capped at MAX_RATE_HZ (1 kHz): a 200 Hz log stays
    at ≈ 200 Hz, an uneven CSV or .mot is put on the grid of its typical interval, a faster one
-   is brought down to 1 kHz. The grid starts at the first sample.
+   is brought down to 1 kHz. The grid starts at the first sample. Where no sample comes for
+   more than filters.SPLIT_GAP_S (1 s; more than the bridged-gap limit when that is longer) the grid
+   is split there rather than stretched over the empty span: each piece has its grid from its
+   first sample, and one empty (NaN) grid sample 1/rate after a piece's end marks the split,
+   so the output's time jumps over the span. The whole grid holds at most MAX_GRID_SAMPLES
+   (myoarm.host.io.limits, docs/formats.md "Input limits"), checked before it is made.
 2. missing samples are never zero-filled: a gap between a joint's finite samples of at most
    max(MAX_GAP_S = 50 ms, GAP_FACTOR = 2.5 × the median interval) is bridged by the straight
    line between its ends; a longer gap stays NaN (the second term only matters for sources
@@ -51,6 +56,7 @@ from typing import Any
 import numpy as np
 
 from myoarm.host.errors import InputError
+from myoarm.host.io.limits import MAX_LOG_BYTES, MAX_TABLE_BYTES, input_file
 from myoarm.host.muscles.estimator import EstimatorOptions, MuscleStates, estimate
 from myoarm.host.muscles.flags import MuscleFlag
 from myoarm.host.recording.filters import (
@@ -62,6 +68,7 @@ from myoarm.host.recording.filters import (
     smooth_offline,
     window_length,
 )
+from myoarm.host.recording.reader import check_cycle_times, require_header
 
 MAX_RATE_HZ = 1000.0  # the uniform grid is at most this fast
 GAP_FACTOR = 2.5  # × the median interval: the bridged-gap limit for sources slower than 50 Hz
@@ -205,10 +212,8 @@ def as_source(obj, arm=None) -> Source:
         src = Source(path=Path(log.path), kind="log", joints=tuple(log.joints), t=c.t, q=c.q,
                      cmd_q=c.cmd_q, environment=name if isinstance(name, str) else None,
                      log=log)
-        if len(src) and not np.all(np.diff(src.t) > 0.0):
-            i = int(np.argmax(np.diff(src.t) <= 0.0)) + 1
-            raise InputError(f"{src.path}: cycle {i}: time {src.t[i]!r} s does not increase "
-                             f"(previous {src.t[i - 1]!r} s)")
+        require_header(log)
+        check_cycle_times(log)
     if arm is not None and tuple(src.joints) != tuple(arm.joint_names):
         raise InputError(f"{src.path}: the {src.kind}'s joints {list(src.joints)} are not the "
                          f"arm's moving joints {list(arm.joint_names)}")
@@ -225,11 +230,11 @@ def load_source(path: str | os.PathLike[str], arm) -> Source:
     from myoarm.host.recording.schema import MAGIC
 
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(len(MAGIC))
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a directory, expected a log, .csv or .mot file") from None
+    # not opened unless a regular file (a FIFO would block the open); the readers hold their
+    # own, smaller limits
+    input_file(path, "log, .csv or .mot file", max(MAX_LOG_BYTES, MAX_TABLE_BYTES))
+    with open(path, "rb") as fh:
+        head = fh.read(len(MAGIC))
     if head.startswith(b"\xef\xbb\xbf"):
         head = head[3:]
     if head == MAGIC:
