@@ -198,6 +198,19 @@ def check_distinct(outputs: list[tuple[str, Path]], inputs: list[tuple[str, Path
                                  "output would replace the other)")
 
 
+def config_inputs(*records: Any) -> list[tuple[str, Path]]:
+    """The files the model records (arm, motion, environment) were read from, as inputs of
+    check_distinct."""
+    out = []
+    for record in records:
+        source = getattr(record, "source", None)
+        if source is not None:
+            kind = {"Arm": "--arm", "Environment": "--env"}.get(type(record).__name__,
+                                                                "--motion")
+            out.append((f"the {kind} file", Path(source)))
+    return out
+
+
 def refuse_existing(path: Path, force: bool) -> None:
     """An output that is already there is replaced only when asked (--force)."""
     if path.exists() and not force:

@@ -10,7 +10,9 @@ from myoarm.host.cli.common import (
     SERVO_ARM,
     HelpFormatter,
     arm_help,
+    check_distinct,
     check_output_file,
+    config_inputs,
     refuse_existing,
 )
 
@@ -59,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() != ".osim":
         raise InputError(f"--out: expected a .osim file name, got {str(args.out)!r}")
     check_output_file(args.out)
+    check_distinct([("--out", args.out)], config_inputs(arm, env))
     refuse_existing(args.out, args.force)
     version = software_version()["myoarm"] or "unknown"
     note = (f"Exported by myoarm {version} from the arm {arm.name!r} in environment "

@@ -34,7 +34,9 @@ Inputs (LOG), recognised by content, then by extension:
   FILE.mot       OpenSim motion: time (s) and one column per joint named like it
                  (case-insensitive), degrees unless the header says inDegrees=no
 Offline pipeline (docs/method.md §9):
-  1. uniform resample at the input's median rate 1/median(dt), at most 1000 Hz
+  1. uniform resample at the input's median rate 1/median(dt), at most 1000 Hz; where no
+     sample comes for more than 1 s the grid is split, not filled: one nan row, then the
+     time jumps to the next sample
   2. missing samples are never zero-filled: gaps up to max(50 ms, 2.5 median intervals) are
      bridged linearly, longer ones stay missing (nan)
   3. zero-phase Savitzky-Golay smoothing (cubic) for angle, velocity and acceleration,
@@ -67,8 +69,8 @@ Side files of a log (the torque cross-check, docs/formats.md), named after the o
   name without the extension; else beside --sto, else --mot), or DIR/torque.csv, .png, .json
   with --out DIR; none with --view alone. They replace earlier ones of that name.
 Inputs are never overwritten: no output may be LOG, the --arm or --env file or the log's
-truth file, nor another output (e.g. --csv x.csv --sto x.csv, or --csv x-torque.csv beside
---sto x.sto). Limits (docs/formats.md, "Input limits"): a log at most 1 GiB and 2,000,000
+truth file, nor another output (e.g. --csv x.csv --sto x.csv, or --sto x-torque.json with
+--csv x.csv). Limits (docs/formats.md, "Input limits"): a log at most 1 GiB and 2,000,000
 cycles, a CSV or .mot at most 512 MiB and 5,000,000 rows, the grid at most 1,000,000 samples.
 Everything is checked before the first file is written; all files are written atomically."""
 

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from myoarm.host.io.atomic import atomic_write
+from myoarm.host.io.limits import shown as printable
 from myoarm.host.recording.log import Log
 
 PER_JOINT = ("cmd_q", "q", "qd", "cur")
@@ -132,5 +133,6 @@ def describe(log: Log) -> str:
         stopped = log.summary.get("stopped_by")
         if stopped is not None:
             rows.append(("stopped by", str(stopped)))
+    rows = [(printable(k), printable(v)) for k, v in rows]  # names and paths come from the file
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
