@@ -218,7 +218,6 @@ def test_readers_keep_compact_columns(tmp_path):
     finally:
         tracemalloc.stop()
     assert csv_peak / n < 150, csv_peak / n  # 3 doubles and a line number a row, copied
-    print(csv_peak / n, log_peak / (n // 4))
     assert log_peak / (n // 4) < 400, log_peak / (n // 4)
 
 
@@ -283,7 +282,7 @@ def test_reversed_cycles_are_plain_numbers_and_refused_by_log_too(tmp_path, caps
     assert "cycle record 3: time 0.01 s does not increase (previous 0.01 s)" in err
     assert "np." not in err
     assert main(["log", str(log)]) == 2
-    assert one_error(capsys) == err.replace(err, err)  # the same words as replay
+    assert one_error(capsys) == err  # the same words as replay
     assert capsys.readouterr().out == ""
 
 
