@@ -336,3 +336,15 @@ def test_metadata_in_json_stays_as_written(tmp_path):
     log = write_log(tmp_path / "run.jsonl", n=3, backend="sim\x1b")
     header = json.loads(log.read_text().splitlines()[0])
     assert header["metadata"]["backend"] == "sim\x1b"
+
+
+def test_a_toml_file_nested_too_deeply_is_a_config_error(tmp_path):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    for load in (load_arm, load_environment):
+        with pytest.raises(ConfigError, match="nested too deeply"):
+            load(str(deep))
+    from myoarm.host.config import load_motion
+
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        load_motion(str(deep), ARM)

@@ -65,6 +65,15 @@ def config_file(path: PathLike) -> Path:
     return file
 
 
+def load_bounded(file: Path, model, text: str | None = None):
+    """schema.load, with a nesting too deep for the TOML parser as a ConfigError (its
+    recursion would otherwise end the command in a traceback)."""
+    try:
+        return load(file, model, text)
+    except RecursionError:
+        raise ConfigError(file, "", "valid TOML", "arrays or tables nested too deeply") from None
+
+
 def within_deg(x: float, lo: float, hi: float) -> bool:
     return lo - ANGLE_TOL_DEG <= x <= hi + ANGLE_TOL_DEG
 
@@ -76,8 +85,8 @@ def within_deg(x: float, lo: float, hi: float) -> bool:
 def load_arm(path: PathLike = DEFAULT_ARM, *, text: str | None = None) -> Arm:
     """Load and check an arm file, or a built-in arm by name (docs/formats.md, "Arm file");
     with `text`, that text as the file `path` (a log's copy of the arm it was recorded with)."""
-    file, spec = load(path if text is not None else config_file(resolve("arm", path)), ArmSpec,
-                      text)
+    file = Path(path) if text is not None else config_file(resolve("arm", path))
+    file, spec = load_bounded(file, ArmSpec, text)
     _unique(file, "joints", [j.name for j in spec.joints] + [spec.tip], "a joint (or tip) name")
     _unique(file, "links", [li.name for li in spec.links], "a link name")
     _unique(file, "muscles", [m.name for m in spec.muscles], "a muscle name")
@@ -321,7 +330,7 @@ def _check_rest_lengths(file: Path, arm: Arm, spec: ArmSpec) -> None:
 
 def load_environment(spec: PathLike) -> Environment:
     """An environment: a built-in name ("A", "B", "C") or a file path."""
-    file, env = load(config_file(resolve("env", spec)), EnvSpec)
+    file, env = load_bounded(config_file(resolve("env", spec)), EnvSpec)
     if len(env.gravity_m_s2) != 3:
         raise ConfigError(
             file, "gravity_m_s2", "3 numbers [x, y, z] in m/s²", repr(env.gravity_m_s2)

@@ -35,7 +35,10 @@ def load_motion(path: PathLike, arm: Arm) -> Motion:
     """A motion for exactly the arm's moving joints, in their order, radians: eq. 25
     (`kind = "cosine"`, the default) or a finite Fourier series (`kind = "fourier"`)."""
     file = config_file(resolve("motion", path))
-    data = read_toml(file)
+    try:
+        data = read_toml(file)
+    except RecursionError:
+        raise ConfigError(file, "", "valid TOML", "arrays or tables nested too deeply") from None
     kind = data.get("kind", "cosine")
     if not isinstance(kind, str) or kind not in MOTION_KINDS:
         raise ConfigError(file, "kind", " or ".join(f'"{k}"' for k in MOTION_KINDS)
