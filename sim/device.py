@@ -11,6 +11,7 @@ manual is silent the choice is marked "(assumed)".
 
 from __future__ import annotations
 
+import math
 import struct
 
 from myoarm.firmware_profiles import Item, Profile, decode, encode, value_range
@@ -59,6 +60,10 @@ class Servo:
                  baud_bps: int | None = None) -> None:
         self.profile = profile
         self._items = sorted(profile.items.values(), key=lambda it: it.address)
+        # the item each address belongs to (None in gaps): a write finds its items by slicing
+        self._item_at: list[Item | None] = [None] * profile.table_size
+        for it in self._items:
+            self._item_at[it.address:it.address + it.size] = [it] * it.size
         # name -> (start, end, signed): get() runs thousands of times per second of physics.
         self._slots = {it.name: (it.address, it.address + it.size, it.signed) for it in self._items}
         self._table = bytearray(profile.table_size)
@@ -322,16 +327,14 @@ class Servo:
             return Err.DATA_LENGTH, base, []
         if end > len(self._table):
             return Err.ACCESS, base, []
-        covered = []
-        for it in self._items:
-            lo, hi = it.address, it.address + it.size
-            if hi <= address or lo >= end:
-                continue
-            if lo < address or hi > end:
-                return Err.DATA_LENGTH, base, []  # part of a multi-byte item
-            covered.append(it)
+        covered: list[Item] = []
+        for it in self._item_at[address:end]:
+            if it is not None and (not covered or it is not covered[-1]):
+                covered.append(it)
         if not covered:
             return Err.ACCESS, base, []  # only undefined addresses
+        if covered[0].address < address or covered[-1].address + covered[-1].size > end:
+            return Err.DATA_LENGTH, base, []  # part of a multi-byte item
         if any(it.access == "R" for it in covered):
             return Err.ACCESS, base, []
         if self.torque_enabled and any(it.memory == "EEPROM" or it.name in self._indirect_names
@@ -474,6 +477,14 @@ class Servo:
             self.set("Torque Enable", 0)
         # Latched bits stay until REBOOT; others show only while present (assumed).
         self.set("Hardware Error Status", self._latched | (raised & ~shutdown & 0xFF))
+
+    def watchdog_due(self) -> float:
+        """The simulated time after which the Bus Watchdog trips unless an instruction comes
+        (inf when it is not armed): the physics stops a batch of steps there."""
+        limit = self.get("Bus Watchdog")
+        if self.torque_enabled and 1 <= limit <= 127:
+            return self._last_instruction + limit * 0.02
+        return math.inf
 
     def _check_watchdog(self, now: float) -> None:
         limit = self.get("Bus Watchdog")

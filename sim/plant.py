@@ -174,6 +174,27 @@ def _step(geom, env, moving, limits, pp, ss, cmd, x, noise, inject, out, dt, fri
         out[i, mo.R_VOLTAGE] = round(10.0 * ss[i, mo.S_VOLT])
 
 
+@numba.njit(cache=True)
+def _steps(n, geom, env, moving, limits, pp, ss, cmd, x, noise, inject, out, dt, friction,
+           errors_seen, rows):
+    """Up to n steps with the commands held; stops early after a step whose Hardware Error
+    bits differ from errors_seen (the firmware must act on them). rows (n or 0 rows): the
+    true state after each step, [q, q̇, each servo's motor torque]. Returns the steps taken."""
+    dof = moving.shape[0]
+    ns = pp.shape[0]
+    for s in range(n):
+        _step(geom, env, moving, limits, pp, ss, cmd, x, noise[s], inject, out, dt, friction)
+        if rows.shape[0] > 0:
+            for j in range(2 * dof):
+                rows[s, j] = x[j]
+            for i in range(ns):
+                rows[s, 2 * dof + i] = ss[i, mo.S_TAU]
+        for i in range(ns):
+            if out[i, mo.R_ERROR] != errors_seen[i]:
+                return s + 1
+    return n
+
+
 # ---------------------------------------------------------------------------------------------
 
 
@@ -237,15 +258,25 @@ class Plant:
         self._sigma = np.array([self.noise.position_ticks, self.noise.velocity_units,
                                 self.noise.current_units])
         self._rng = np.random.default_rng(seed)
-        self._zero_noise = np.zeros((ns, 3))
-        self._noise_block = self._zero_noise[None]
+        self._zero_noise = np.zeros((1, ns, 3))
+        self._noise_block = self._zero_noise
         self._noise_k = 0
+        self._no_rows = np.zeros((0, 2 * dof + ns))
         self._steps = 0
 
     # -- the step ----------------------------------------------------------------------------
 
     def step(self, commands: Sequence[MotorCommand]) -> list[MotorReadings]:
         """Advance dt with each servo acting on its command; returns what each servo reads."""
+        return self.advance(commands, 1)[1]
+
+    def advance(self, commands: Sequence[MotorCommand], n: int,
+                rows: np.ndarray | None = None) -> tuple[int, list[MotorReadings]]:
+        """Up to n steps in one call with the commands held (the firmware's own control loop
+        still runs every step): (steps taken, what each servo reads after the last). It stops
+        early after a step that raises or clears a Hardware Error bit, so that the firmware's
+        Shutdown acts on it at once. rows: an (≥ n, 2·dof + servos) array that receives the
+        true state after each step (truth_into's layout)."""
         cmd = self._cmd
         if len(commands) != len(cmd):
             raise ValueError(f"{len(cmd)} servos but {len(commands)} commands")
@@ -253,20 +284,27 @@ class Plant:
             if c is not self._last[i]:  # a frozen command passed again needs no re-packing
                 cmd[i] = self._get(c)
                 self._last[i] = c
-        _step(self._geom, self._env, self._moving, self._limits, self._pp, self._ss, cmd,
-              self._x, self._next_noise(), self._inject, self._out, self.dt, self._friction)
-        self._steps += 1
-        return [MotorReadings(*r[:6], bool(r[6]), *r[7:]) for r in self._out.tolist()]
+        errors_seen = self._out[:, mo.R_ERROR].copy()
+        taken = _steps(int(n), self._geom, self._env, self._moving, self._limits, self._pp,
+                       self._ss, cmd, self._x, self._noise_for(int(n)), self._inject, self._out,
+                       self.dt, self._friction, errors_seen,
+                       self._no_rows if rows is None else rows)
+        self._steps += taken
+        return taken, [MotorReadings(*r[:6], bool(r[6]), *r[7:]) for r in self._out.tolist()]
 
-    def _next_noise(self) -> np.ndarray:
+    def _noise_for(self, n: int) -> np.ndarray:
+        """Sensor noise for the next n steps (n, servos, 3); the draws not used by a batch that
+        stops early are simply skipped."""
         if not self._sigma.any():
+            if len(self._zero_noise) < n:
+                self._zero_noise = np.zeros((n, len(self.mounts), 3))
             return self._zero_noise
-        if self._noise_k >= len(self._noise_block):
-            shape = (_NOISE_BLOCK, len(self.mounts), 3)
+        if self._noise_k + n > len(self._noise_block):
+            shape = (max(_NOISE_BLOCK, n), len(self.mounts), 3)
             self._noise_block = self._rng.standard_normal(shape) * self._sigma
             self._noise_k = 0
-        self._noise_k += 1
-        return self._noise_block[self._noise_k - 1]
+        self._noise_k += n
+        return self._noise_block[self._noise_k - n:self._noise_k]
 
     # -- ground truth ------------------------------------------------------------------------
 

@@ -4,11 +4,14 @@ Simulated time follows the wall clock, except that when the machine freezes this
 (a VM can, for tens of milliseconds) the simulated world freezes too: the servos, the arm and
 their watchdogs all live on simulated time; only the wire's timing is wall time.
 
-One thread does everything, in a loop: advance the physics to the wall clock, release the
-replies that are due, read what the host wrote, decode it and book the replies. A single thread
-keeps the timing deterministic (no GIL hand-offs) and needs no locks. Waits longer than a
-millisecond sleep in select(); shorter ones spin, because select() wakes 50-100 µs late and a
-1 Mbps reply lasts 150 µs.
+One thread does everything, in a loop: release the replies that are due, read what the host
+wrote, advance the physics to the clock, decode the requests and book their replies. A single
+thread keeps the timing deterministic (no GIL hand-offs) and needs no locks. The CPU it takes
+follows the traffic: between packets it sleeps in select() on the pty, until the next reply is
+due (the last SPIN_S polled, with a 1 µs timer slack) or IDLE_WAKE_S passes; the physics is
+advanced only when a request needs the present state or the loop wakes, many steps in one
+numba call (the servos' commands cannot change between packets; a batch ends where a Bus
+Watchdog would trip or a Hardware Error bit changes).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from myoarm.firmware_profiles import load_profile
+from myoarm.host.bus.clock import SPIN_S, precise_timers
 from myoarm.host.model.arm import Arm, Environment
 from myoarm.sim.device import Servo
 from myoarm.sim.dispatch import ServoBus
@@ -31,12 +35,15 @@ from myoarm.sim.protocol import PacketParser
 from myoarm.sim.truth import TruthRecorder
 from myoarm.sim.wire import WireSchedule, host_baud
 
-SPIN_BELOW_S = 1e-3  # waits shorter than this spin instead of sleeping
-PHYSICS_GUARD_S = 1e-4  # no physics step starts when a reply is due sooner than this
+PHYSICS_GUARD_S = 1e-4  # no physics batch starts when a reply is due sooner than this
 MAX_STALENESS_S = 1e-3  # a request sees measurements at most this old (the physics catches up)
-STALL_SKIP_S = 0.02  # a lag behind the wall clock longer than this is a freeze, not work
-IDLE_WAKE_S = 4e-3  # with nothing due, wake this often to keep the physics near the clock
-MAX_STEPS_PER_TURN = 100  # physics steps per loop turn before serving I/O again
+STALL_SKIP_S = 0.05  # a lag behind the wall clock longer than this is a freeze, not work
+IDLE_WAKE_S = 0.02  # with no traffic, wake this often: truth file, control channel, watchdogs
+IDLE_LAG_S = IDLE_WAKE_S / 2  # a turn advances the physics only when it lags more than this
+MAX_SPIN_S = 5e-4  # the most of a wait that is polled, however late sleeps wake
+BUSY_WIRE_S = 2e-3  # replies due closer together than this are polled for (see _wait_and_read)
+BATCH_STEPS = 64  # physics steps per numba call at most (32 ms at dt 0.5 ms)
+MAX_STEPS_PER_TURN = 400  # physics steps per loop turn before serving I/O again
 
 
 @dataclass
@@ -64,10 +71,12 @@ class Stats:
     corrupted: int = 0
     crc_errors_in: int = 0
     physics_steps: int = 0
+    physics_batches: int = 0  # numba calls that took those steps
     physics_catchups: int = 0  # loop turns that ended with physics still behind the clock
     longest_turn_s: float = 0.0  # the longest loop turn: how late a reply can be at worst
     reply_late_s: float = 0.0  # summed lateness of replies against their due times
     physics_busy_s: float = 0.0  # wall time spent stepping the physics
+    spin_margin_s: float = SPIN_S  # the stretch before a reply's due time that is polled
     stalls: int = 0  # times the machine froze the emulator longer than STALL_SKIP_S
     stalled_s: float = 0.0  # simulated time those freezes took out of the wall clock
 
@@ -105,6 +114,9 @@ class EmulatorServer:
         self.link: Path | None = None
         self._t0 = 0.0
         self._running = False
+        self._mean_late_s = 0.0  # how late a timed select() wakes, running mean
+        self._busy_wire = False  # the last two replies were due within BUSY_WIRE_S
+        self._last_reply_due = -1.0
         self.truth: TruthRecorder | None = None  # see record_truth
 
     # -- the pty ---------------------------------------------------------------------------
@@ -170,6 +182,7 @@ class EmulatorServer:
 
     def serve(self, should_stop=lambda: False, on_turn=None) -> None:
         """Serve until should_stop() is true (checked every turn, at least every 10 ms)."""
+        precise_timers()  # replies leave at their wire time from a sleep, not a spin
         self._t0 = time.monotonic() - self.plant.t
         self._running = True
         last = time.monotonic()
@@ -178,9 +191,9 @@ class EmulatorServer:
             self.stats.longest_turn_s = max(self.stats.longest_turn_s, now - last)
             last = now
             self._send_due(now)
-            # physics fills the gaps: never past the moment the next reply is due
-            due = self.wire.next_due()
-            self._advance_physics(now, until=None if due is None else due - PHYSICS_GUARD_S)
+            if now - self._t0 - self.plant.t > IDLE_LAG_S:  # no request has needed it lately
+                due = self.wire.next_due()  # never past the moment the next reply is due
+                self._advance_physics(now, until=None if due is None else due - PHYSICS_GUARD_S)
             if self.truth is not None and self.wire.next_due() is None:
                 self.truth.maybe_flush()  # between replies, not while one is waiting
             if on_turn is not None:
@@ -219,18 +232,29 @@ class EmulatorServer:
         while self.plant.t + dt <= target and steps < MAX_STEPS_PER_TURN:
             if until is not None and time.monotonic() >= until:
                 break
-            commands = [s.command() for s in self.servos]
-            readings = self.plant.step(commands)
+            n = min(int((target - self.plant.t) / dt + 1e-9), BATCH_STEPS,
+                    MAX_STEPS_PER_TURN - steps, self._steps_to_next_watchdog())
+            rows = None if self.truth is None else self.truth.rows_for(n)
+            taken, readings = self.plant.advance([s.command() for s in self.servos], n, rows)
             for servo, r in zip(self.servos, readings, strict=True):
                 servo.report(r, self.plant.t)  # the servos live on simulated time
             if self.truth is not None:
-                self.truth.record(self._t0)
-            steps += 1
+                self.truth.recorded(taken, self._t0)
+            steps += taken
+            self.stats.physics_batches += 1
         self.stats.physics_steps += steps
         if steps:
             self.stats.physics_busy_s += time.monotonic() - began
         if steps == MAX_STEPS_PER_TURN and self.plant.t + dt <= target:
             self.stats.physics_catchups += 1
+
+    def _steps_to_next_watchdog(self) -> int:
+        """Steps until the first armed Bus Watchdog is due (≥ 1): a batch stops there, so the
+        servo holds from the very step it trips, as it would with one check per step."""
+        due = min(s.watchdog_due() for s in self.servos)
+        if due == float("inf"):
+            return BATCH_STEPS
+        return max(1, int((due - self.plant.t) / self.plant.dt) + 1)
 
     def _next_deadline(self, now: float) -> float:
         # The physics need not wake the loop at every step: it catches up to the clock at every
@@ -244,11 +268,21 @@ class EmulatorServer:
             return
         now = time.monotonic()
         wait = self._next_deadline(now) - now
-        if wait > SPIN_BELOW_S:
-            ready, _, _ = select.select([self._master], [], [], min(wait - SPIN_BELOW_S / 2, 0.01))
+        # Polling pays off only where replies follow each other closely (a host near the wire's
+        # limit); a reply every few ms loses nothing by a wake-up's lateness.
+        margin = self.stats.spin_margin_s if self._busy_wire else SPIN_S
+        if wait > margin:  # asleep until a request comes or shortly before a reply is due
+            ready, _, _ = select.select([self._master], [], [], wait - margin)
             if not ready:
+                self._woke_late(time.monotonic() - (now + wait - margin))
                 return
         self._read_once()
+
+    def _woke_late(self, late_s: float) -> None:
+        """Learn how late a timed sleep wakes on this machine: the stretch polled before a
+        reply is due is SPIN_S plus twice the running mean lateness (at most MAX_SPIN_S)."""
+        self._mean_late_s += 0.05 * (max(late_s, 0.0) - self._mean_late_s)
+        self.stats.spin_margin_s = min(MAX_SPIN_S, SPIN_S + 2.0 * self._mean_late_s)
 
     def _read_once(self) -> None:
         try:
@@ -280,8 +314,10 @@ class EmulatorServer:
                 if self._rng.random() < self.faults.corrupt_replies:
                     data_out = data_out[:-1] + bytes([data_out[-1] ^ 0x5A])
                     self.stats.corrupted += 1
-                self.wire.reply(end, reply.return_delay_s, data_out, baud,
-                                self.faults.latency_s)
+                due = self.wire.reply(end, reply.return_delay_s, data_out, baud,
+                                      self.faults.latency_s)
+                self._busy_wire = due - self._last_reply_due < BUSY_WIRE_S
+                self._last_reply_due = due
                 end = self.wire.free_at
 
     def _send_due(self, now: float) -> None:

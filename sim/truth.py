@@ -42,6 +42,7 @@ from myoarm.sim.plant import Plant
 FLUSH_S = 0.1  # s of simulated time between writes, when the wire is idle
 MAX_UNWRITTEN_S = 0.4  # written then even with a reply waiting (crash tolerance ≤ 0.5 s)
 _BLOCK = 4096  # rows buffered at most (a write also happens when the block is full)
+MAX_BATCH = 256  # rows one rows_for() may ask for
 
 
 def truth_columns(joint_names) -> list[str]:
@@ -64,7 +65,10 @@ class TruthRecorder:
         self.columns = truth_columns(joint_names)
         if len(self.columns) != 2 + 6 * self.dof:
             raise ValueError(f"truth: {len(self.columns) - 2} joint names for {self.dof} joints")
-        self._buf = np.empty((_BLOCK, 2 + 2 * self.dof + self.servos))
+        self._times = np.empty((_BLOCK, 2))  # t_host, t_sim
+        # C-contiguous rows, the same array type Plant.advance gets without a truth file: one
+        # compiled kernel for both
+        self._state = np.empty((_BLOCK, 2 * self.dof + self.servos))
         self._n = 0
         self._next_flush = plant.t + self.flush_s
         self._deadline = plant.t + MAX_UNWRITTEN_S
@@ -84,12 +88,27 @@ class TruthRecorder:
         """The state after the step just taken; t0: the server's monotonic time of sim t = 0."""
         plant = self.plant
         t = plant.t
-        row = self._buf[self._n]
-        row[0] = t0 + t
-        row[1] = t
-        plant.truth_into(row[2:])
+        self._times[self._n] = t0 + t, t
+        plant.truth_into(self._state[self._n])
         self._n += 1
         if self._n == _BLOCK or t >= self._deadline:
+            self.flush()
+
+    def rows_for(self, n: int) -> np.ndarray:
+        """Room for the true state after each of the next n steps (n ≤ the buffer), in the
+        layout of Plant.truth_into; fill it with Plant.advance and confirm with `recorded`."""
+        if self._n + n > _BLOCK:
+            self.flush()
+        return self._state[self._n:self._n + n]
+
+    def recorded(self, n: int, t0: float) -> None:
+        """The first n rows of the last rows_for() hold steps just taken (the last at plant.t);
+        t0: the server's monotonic time of sim t = 0."""
+        times = self._times[self._n:self._n + n]
+        times[:, 1] = self.plant.t - self.plant.dt * np.arange(n - 1, -1, -1)
+        times[:, 0] = t0 + times[:, 1]
+        self._n += n
+        if self._n == _BLOCK or self.plant.t >= self._deadline:
             self.flush()
 
     def maybe_flush(self) -> None:
@@ -106,10 +125,10 @@ class TruthRecorder:
         if n == 0 or self._file is None:
             return
         d = self.dof
-        rows = self._buf[:n]
-        q, qd, servo_tau = rows[:, 2:2 + d], rows[:, 2 + d:2 + 2 * d], rows[:, 2 + 2 * d:]
+        rows = self._state[:n]
+        q, qd, servo_tau = rows[:, :d], rows[:, d:2 * d], rows[:, 2 * d:]
         tau_motor, qdd, tau_arm = self.plant.true_dynamics(q, qd, servo_tau)
-        out = np.concatenate([rows[:, :2 + 2 * d], qdd, tau_motor, tau_arm,
+        out = np.concatenate([self._times[:n], rows[:, :2 * d], qdd, tau_motor, tau_arm,
                               self.plant.contact(q)], axis=1)
         self._file.write((self._fmt * n) % tuple(out.ravel().tolist()))
         self._file.flush()

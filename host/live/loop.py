@@ -22,13 +22,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from myoarm.host.bus.clock import RunQueueClock, precise_timers, sleep_until
 from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.dynamics.motion import motion_samples
 from myoarm.host.errors import InputError
 from myoarm.host.model import Motion
 
-SPIN_S = 4e-4  # the last stretch before a deadline is spun, not slept: sleep() wakes late
+# A loop faster than this polls for its replies around their due time: waking from a sleep
+# costs up to ~0.1 ms (docs/performance.md), a tenth of such a cycle. Slower loops sleep.
+REPLY_SPIN_ABOVE_HZ = 500.0
+REPLY_SPIN_S = 1e-4
 STALL_S = 1e-3  # wall time a cycle may lose without running before it counts as a stall
 SOFT_START_SPEED_FRACTION = 0.15  # of the slowest servo's no-load speed
 MIN_SOFT_START_S = 1.0
@@ -219,6 +223,8 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if main else None
     period = 1.0 / options.rate_hz
+    precise_timers()  # deadlines and replies are waited for asleep, to within a few µs
+    servos.bus.set_reply_spin(REPLY_SPIN_S if options.rate_hz > REPLY_SPIN_ABOVE_HZ else 0.0)
     try:
         first = servos.read_state(time.monotonic() + 0.2)
         if first.missing.any():
@@ -257,6 +263,7 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
     finally:
         if main:
             signal.signal(signal.SIGTERM, previous)
+        servos.bus.set_reply_spin(0.0)
         result.torque_off = servos.torque_off_all()
         try:
             log.write_summary(result.summary(options.rate_hz))
@@ -274,70 +281,72 @@ def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, 
     last_start = None
     last_command = None
     watchdog_s = options.watchdog_ms / 1000.0
-    while True:
-        deadline = t0 + k * period
-        _wait_until(deadline)
-        start = time.monotonic()
-        cpu_start = time.thread_time()
-        late = start - deadline > STALL_S
-        result.late_starts += late
-        if last_start is not None:
-            result.periods.append(start - last_start)
-        last_start = start
-        if k >= plan.slots:
-            return
-        if stop is not None and stop.is_set():
-            raise Stopped()
-        phase, cmd = plan.at(k)
-        if plan.restore_pwm is not None and phase != "start":  # recovered: full PWM again
-            servos.set_goal_pwm(plan.restore_pwm)
-            plan.restore_pwm = None
-        silent = start - last_command if last_command is not None else 0.0
-        servos.send_goal_packet(payloads[k])
-        last_command = time.monotonic()
-        if silent > watchdog_s > 0:  # the goals just sent may have been refused
-            _check_watchdog(servos, silent, watchdog_s)
-        reading = servos.read_state(start + options.read_budget * period)
-        result.cycles += 1
-        result.retries += reading.retries
-        result.missing += int(np.count_nonzero(reading.missing))
-        for err in reading.errors:
-            result.errors[_error_kind(err)] += 1
-        if any(reading.alerts):
-            faults = servos.hardware_errors()
-            text = "; ".join(f"{joint} (ID {sid}): {', '.join(names) or f'bits {bits:#04x}'}"
-                             for joint, (sid, bits, names) in faults.items() if bits)
-            raise HardwareFault(text or "a servo raised its alert bit")
-        end = time.monotonic()
-        overrun = end > deadline + period
-        if overrun:
-            # the SDK busy-waits for replies, so a cycle that ran the whole time used as much
-            # CPU as wall time; what is missing is time the machine gave to someone else
-            lost = (end - start) - (time.thread_time() - cpu_start)
-            cause = "stall" if late or lost > STALL_S else (
-                "bus" if reading.retries or reading.errors else "work")
-            result.overrun_causes[cause] += 1
-            result.overrun_detail.append((k, round((end - start) * 1e3, 3), round(lost * 1e3, 3),
-                                          cause))
-        # NaN where a value did not arrive (the log writes null); t of a cycle that read
-        # nothing is its start
-        record = {
-            "t": (reading.t if not reading.missing.all() else start) - origin, "cycle": k,
-            "phase": phase, "cmd_q": cmd.tolist(), "q": reading.q.tolist(),
-            "qd": reading.qd.tolist(), "cur": reading.cur.tolist(),
-            "missing": reading.missing.tolist(), "retries": reading.retries,
-            "bus_errors": dict(result.errors), "overrun": overrun,
-        }
-        log.write_cycle(record)
-        if on_cycle is not None:
-            on_cycle(record)
-        k += 1
-        if overrun:
-            result.overruns += 1
-            # a late cycle runs at once; only slots a whole period in the past are given up
-            behind = int((time.monotonic() - t0) / period)
-            result.skipped_slots += max(0, behind - k)
-            k = max(k, behind)
+    with RunQueueClock() as run_queue:
+        while True:
+            deadline = t0 + k * period
+            sleep_until(deadline)
+            start = time.monotonic()
+            queued_start = run_queue.waited_s()
+            late = start - deadline > STALL_S
+            result.late_starts += late
+            if last_start is not None:
+                result.periods.append(start - last_start)
+            last_start = start
+            if k >= plan.slots:
+                return
+            if stop is not None and stop.is_set():
+                raise Stopped()
+            phase, cmd = plan.at(k)
+            if plan.restore_pwm is not None and phase != "start":  # recovered: full PWM again
+                servos.set_goal_pwm(plan.restore_pwm)
+                plan.restore_pwm = None
+            silent = start - last_command if last_command is not None else 0.0
+            servos.send_goal_packet(payloads[k])
+            last_command = time.monotonic()
+            if silent > watchdog_s > 0:  # the goals just sent may have been refused
+                _check_watchdog(servos, silent, watchdog_s)
+            reading = servos.read_state(start + options.read_budget * period)
+            result.cycles += 1
+            result.retries += reading.retries
+            result.missing += int(np.count_nonzero(reading.missing))
+            for err in reading.errors:
+                result.errors[_error_kind(err)] += 1
+            if any(reading.alerts):
+                faults = servos.hardware_errors()
+                text = "; ".join(f"{joint} (ID {sid}): {', '.join(names) or f'bits {bits:#04x}'}"
+                                 for joint, (sid, bits, names) in faults.items() if bits)
+                raise HardwareFault(text or "a servo raised its alert bit")
+            end = time.monotonic()
+            overrun = end > deadline + period
+            if overrun:
+                # the loop sleeps while it waits for the wire, so wall time minus CPU time is not
+                # lost time: the time it was ready to run and got no CPU is
+                queued = run_queue.waited_s()
+                lost = 0.0 if queued is None or queued_start is None else queued - queued_start
+                cause = "stall" if late or lost > STALL_S else (
+                    "bus" if reading.retries or reading.errors else "work")
+                result.overrun_causes[cause] += 1
+                result.overrun_detail.append(
+                    (k, round((end - start) * 1e3, 3), round(lost * 1e3, 3), cause))
+            # NaN where a value did not arrive (the log writes null); t of a cycle that read
+            # nothing is its start
+            record = {
+                "t": (reading.t if not reading.missing.all() else start) - origin, "cycle": k,
+                "phase": phase, "cmd_q": cmd.tolist(), "q": reading.q.tolist(),
+                "qd": reading.qd.tolist(), "cur": reading.cur.tolist(),
+                "missing": reading.missing.tolist(), "retries": reading.retries,
+                "bus_errors": dict(result.errors), "overrun": overrun,
+            }
+            log.write_cycle(record)
+            if on_cycle is not None:
+                on_cycle(record)
+            k += 1
+            if overrun:
+                result.overruns += 1
+                # a late cycle runs at once; only slots a whole period in the past are given up
+                behind = int((time.monotonic() - t0) / period)
+                result.skipped_slots += max(0, behind - k)
+                k = max(k, behind)
 
 
 def _check_watchdog(servos: ArmServos, silent: float, watchdog_s: float) -> None:
@@ -348,12 +357,3 @@ def _check_watchdog(servos: ArmServos, silent: float, watchdog_s: float) -> None
                 f"{joint.joint} (ID {joint.servo_id}): the host was silent for "
                 f"{silent * 1e3:.0f} ms, longer than the Bus Watchdog ({watchdog_s * 1e3:.0f} ms);"
                 " the servo stopped and refuses goals")
-
-
-def _wait_until(deadline: float) -> None:
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return
-        if left > SPIN_S:
-            time.sleep(left - SPIN_S)
