@@ -1,0 +1,157 @@
+"""The host and the emulator wait asleep (docs/performance.md, "Lean real time"): batched physics
+is the same physics, a read with nothing coming sleeps instead of spinning, the run-queue clock
+counts only time the machine took away."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+import tty
+
+import numpy as np
+import pytest
+from builders import motor_command
+from dynamixel_sdk import COMM_RX_TIMEOUT, PacketHandler
+
+import myoarm.sim.server as server_module
+from myoarm.firmware_profiles import load_profile
+from myoarm.host.bus.clock import RunQueueClock, precise_timers, sleep_until
+from myoarm.host.bus.sdk import SdkPort
+from myoarm.host.config.load import DEFAULT_ARM, load_arm, load_environment
+from myoarm.sim.motor import TICKS_PER_RAD
+from myoarm.sim.plant import Plant, SensorNoise
+from myoarm.sim.server import EmulatorServer, ServoSpec
+
+ARM = load_arm(DEFAULT_ARM)
+ENV_B = load_environment("B")
+XM = load_profile("XM430-W350")
+EXACT = SensorNoise(0.0, 0.0, 0.0)
+
+
+def test_a_batch_of_steps_is_the_same_physics_as_one_step_at_a_time():
+    one, batched = (Plant(ARM, ENV_B, [(XM, 0), (XM, 1)], noise=EXACT) for _ in range(2))
+    cmds = [motor_command(goal_position=2048 + round(g * TICKS_PER_RAD)) for g in (0.6, 1.1)]
+    rows = np.zeros((200, 6))
+    expected = np.zeros((200, 6))
+    for k in range(200):
+        last = one.step(cmds)
+        one.truth_into(expected[k])
+    taken, readings = batched.advance(cmds, 200, rows)
+    assert taken == 200 and batched.t == pytest.approx(one.t)
+    np.testing.assert_array_equal(batched.q, one.q)
+    np.testing.assert_array_equal(batched.qd, one.qd)
+    np.testing.assert_array_equal(rows, expected)  # the truth file sees every step
+    assert readings == last
+
+
+def test_a_batch_stops_at_the_step_that_raises_a_hardware_error():
+    plant = Plant(ARM, ENV_B, [(XM, 0), (XM, 1)], noise=EXACT)
+    cmds = [motor_command(goal_position=2048)] * 2
+    plant.advance(cmds, 10)
+    plant.inject_fault(1, 0x04)  # the next step raises it (Overheating)
+    taken, readings = plant.advance(cmds, 50)
+    assert taken == 1 and readings[1].hardware_error & 0x04
+    assert plant.advance(cmds, 50)[0] in (1, 50)  # it clears (a change) or stays (no change)
+
+
+def _serve_in_process(batch: int, monkeypatch) -> EmulatorServer:
+    """A scenario stepped by the server's own batching: torque on, a goal, the Bus Watchdog
+    armed and left to trip; the physics advanced to 0.6 s, as by idle wakes 10 ms apart."""
+    monkeypatch.setattr(server_module, "BATCH_STEPS", batch)
+    srv = EmulatorServer(ARM, ENV_B, [ServoSpec(1, "XM430-W350"), ServoSpec(2, "XM430-W350")],
+                         noise=EXACT, seed=1)
+    srv._warm_up()  # as open() does: the servos boot at the first step
+    srv._t0 = 0.0
+    for servo in srv.servos:
+        assert servo.write(98, bytes([5]), 0.0) == 0  # Bus Watchdog 5 × 20 ms
+        assert servo.write(64, b"\x01", 0.0) == 0
+        assert servo.write(116, (2048 + 600).to_bytes(4, "little"), 0.0) == 0
+    for now in np.arange(1, 61) * 0.01:
+        srv._advance_physics(float(now))
+    return srv
+
+
+def test_the_server_batches_trip_the_watchdog_on_the_same_step(monkeypatch):
+    batch = server_module.BATCH_STEPS
+    by_step = _serve_in_process(1, monkeypatch)
+    batched = _serve_in_process(batch, monkeypatch)
+    assert batched.plant.t == pytest.approx(0.6) and batched.stats.stalls == 0
+    assert batched.stats.physics_batches < by_step.stats.physics_batches / 10
+    assert all(s.watchdog_tripped for s in batched.servos)
+    np.testing.assert_array_equal(batched.plant.q, by_step.plant.q)
+    for a, b in zip(batched.servos, by_step.servos, strict=True):
+        assert a._hold == b._hold  # held where it was when the watchdog tripped
+        assert a.read(0, 147) == b.read(0, 147)
+
+
+@pytest.fixture
+def silent_pty():
+    """A pty nobody answers on: the host's reads can only time out."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    yield os.ttyname(slave)
+    os.close(master)
+    os.close(slave)
+
+
+def test_a_read_waiting_for_a_reply_sleeps_instead_of_spinning(silent_pty):
+    port = SdkPort(silent_pty, 57600, latency_ms=40.0)  # an 80 ms packet timeout
+    cpu, wall = time.thread_time(), time.monotonic()
+    with pytest.raises(Exception, match="no reply"):
+        port.ping(1)
+    cpu, wall = time.thread_time() - cpu, time.monotonic() - wall
+    assert wall >= 0.08
+    assert cpu < 0.25 * wall  # the SDK's own loop polls the port the whole time
+    port.close()
+
+
+def test_the_sdk_leaf_still_times_out_like_the_sdk(silent_pty):
+    port = SdkPort(silent_pty, 1_000_000, latency_ms=2.0)
+    ph = PacketHandler(2.0)
+    began = time.monotonic()
+    _, result, _ = ph.ping(port._port, 1)
+    assert result == COMM_RX_TIMEOUT
+    assert 0.004 <= time.monotonic() - began < 0.2
+    port.set_reply_spin(1e-4)  # polling around the due time still ends at the timeout
+    _, result, _ = ph.ping(port._port, 1)
+    assert result == COMM_RX_TIMEOUT
+    with pytest.raises(ValueError, match="reply spin"):
+        port.set_reply_spin(1.0)
+    port.close()
+
+
+def test_sleep_until_wakes_at_the_deadline_not_before():
+    precise_timers()
+    for delay in (0.0, 5e-5, 2e-3):
+        deadline = time.monotonic() + delay
+        sleep_until(deadline)
+        assert time.monotonic() >= deadline
+
+
+def test_the_run_queue_clock_counts_time_without_a_cpu_not_time_asleep():
+    with RunQueueClock() as clock:
+        before = clock.waited_s()
+        if before is None:
+            pytest.skip("this kernel keeps no schedstat")  # never on Linux ≥ 2.6 with sched_info
+        time.sleep(0.05)  # asleep by choice: not counted
+        assert clock.waited_s() - before < 0.02
+
+        # other processes busy on every core: this thread now waits for a CPU part of the time
+        hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                for _ in range(os.cpu_count() or 1)]
+        try:
+            time.sleep(0.2)
+            start = clock.waited_s()
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                pass
+            waited = clock.waited_s() - start
+        finally:
+            for hog in hogs:
+                hog.kill()
+                hog.wait()
+        assert waited > 0.05
+    assert math.isfinite(start)
