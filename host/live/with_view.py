@@ -46,6 +46,21 @@ class ViewStats:
     latency_ms_p99: float | None = None
     samples: int = 0
     skipped: int = 0
+    # median ms per frame of each stage (host.render.pacing.StageTimes)
+    receive_ms: float | None = None
+    estimate_ms: float | None = None
+    geometry_ms: float | None = None
+    draw_ms: float | None = None
+    present_ms: float | None = None
+    cpu_s: float | None = None  # the view's own CPU seconds from the log's start to its end
+    cpu_wall_s: float | None = None  # … and the wall seconds between
+
+    @property
+    def cpu(self) -> float | None:
+        """The view's CPU seconds per wall second during the run (None: not measured)."""
+        if self.cpu_s is None or not self.cpu_wall_s:
+            return None
+        return self.cpu_s / self.cpu_wall_s
 
 
 def start_view(log: Path, *, target: str = "window", size: tuple[int, int] = (1280, 720),
@@ -98,9 +113,10 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
                size: tuple[int, int] = (1280, 720), hud: bool = True,
                exit_at_end: bool = False, max_fps: float = 60.0,
                screenshot: Path | None = None,
-               linger_s: float = 0.0) -> tuple[LiveOutcome, ViewStats]:
+               linger_s: float = 0.0, on_cycle=None) -> tuple[LiveOutcome, ViewStats]:
     """Run `request` with the live view (ViewError when it cannot start: nothing moved);
-    `screenshot`: the view's last frame as PNG."""
+    `screenshot`: the view's last frame as PNG; `on_cycle(record)` after every cycle, as in
+    loop.run_live (benchmarks)."""
     if request.log.exists():
         raise InputError(f"{request.log}: a log is already there (not overwriting it)")
     if target == "window" and not has_display():
@@ -114,7 +130,9 @@ def run_viewed(request: LiveRequest, out: TextIO, *, target: str = "window",
         stop = StopRequest()
         count = [0]
 
-        def watch_view(record: dict) -> None:  # noqa: ARG001 - the loop's on_cycle signature
+        def watch_view(record: dict) -> None:
+            if on_cycle is not None:
+                on_cycle(record)
             count[0] += 1
             if count[0] % CHILD_CHECK_CYCLES == 0 and proc.poll() is not None:
                 # 0: the user closed it; anything else: the view crashed (its stderr says why)

@@ -53,8 +53,21 @@ def frame_instances(arm, frames: Frames):
     from myoarm.host.render.geometry import build_instances
     from myoarm.host.render.scene import BACKGROUND
 
-    inst = build_instances(arm, np.atleast_2d(frames.q), frames.fiber_length, frames.activation,
-                           flags=frames.flags)
+    nf, nm = len(frames), len(arm.muscles)
+    q = np.atleast_2d(frames.q)
+    lm = np.broadcast_to(frames.fiber_length, (nf, nm))
+    act = np.broadcast_to(frames.activation, (nf, nm))
+    flags = frames.flags
+    ghosted = frames.ghost_q is not None
+    if ghosted:  # one call for both poses: building instances costs per call, not per frame
+        q = np.concatenate([q, np.atleast_2d(frames.ghost_q)])
+        lm = np.concatenate([lm, np.full((nf, nm), np.nan)])
+        act = np.concatenate([act, np.zeros((nf, nm))])
+        if flags is not None:
+            flags = np.concatenate([np.broadcast_to(flags, (nf, nm)),
+                                    np.zeros((nf, nm), dtype=np.asarray(flags).dtype)])
+    both = build_instances(arm, q, lm, act, flags=flags)
+    inst, ghost = _split(both, nf) if ghosted else (both, None)
     if frames.stale.any():  # a log gap: the last measured pose, greyed as a whole
         grey = np.array([STALE_GREY, STALE_GREY, STALE_GREY, 1.0], dtype=np.float32)
         s = frames.stale[:, None, None]
@@ -65,11 +78,8 @@ def frame_instances(arm, frames: Frames):
 
         inst = type(inst)(inst.cylinders, greyed(inst.cylinder_colour), inst.spheres,
                           greyed(inst.sphere_colour), inst.bounds)
-    if frames.ghost_q is None:
+    if ghost is None:
         return inst
-    nm = len(arm.muscles)
-    ghost = build_instances(arm, np.atleast_2d(frames.ghost_q), np.full((len(frames), nm), np.nan),
-                            np.zeros((len(frames), nm)), bounds=inst.bounds)
     bg = np.array([*BACKGROUND, 1.0], dtype=np.float32)
 
     def fade(colour):
@@ -87,3 +97,11 @@ def frame_instances(arm, frames: Frames):
         sphere_colour=np.concatenate([inst.sphere_colour, fade(ghost.sphere_colour)], axis=1),
         bounds=inst.bounds,
     )
+
+
+def _split(inst, nf: int):
+    """The first nf frames of a batch and the rest, as two FrameInstances."""
+    parts = [(a[:nf], a[nf:]) for a in (inst.cylinders, inst.cylinder_colour, inst.spheres,
+                                        inst.sphere_colour)]
+    return (type(inst)(*(p[0] for p in parts), bounds=inst.bounds),
+            type(inst)(*(p[1] for p in parts), bounds=inst.bounds))

@@ -104,6 +104,17 @@ def open_window(size: tuple[int, int], title: str = "myoarm", vsync: bool = True
     return window
 
 
+def display_hz() -> float | None:
+    """The primary monitor's refresh rate (Hz), None when the display tells none (Xvfb says
+    0 or nothing): a frame more often than this is never seen."""
+    import glfw
+
+    monitor = glfw.get_primary_monitor()
+    mode = glfw.get_video_mode(monitor) if monitor else None
+    rate = float(getattr(mode, "refresh_rate", 0) or 0) if mode else 0.0
+    return rate if rate > 0 else None
+
+
 class _Screen:
     """The window's default framebuffer at its current buffer size (Scene.render's `fbo`)."""
 
