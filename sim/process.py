@@ -26,7 +26,9 @@ class SimProcess:
     """`with SimProcess(["--env", "A"]) as sim: PortHandler(sim.port) …`"""
 
     def __init__(self, args: Sequence[str] = (), *, start_timeout_s: float = START_TIMEOUT_S):
-        cmd = [sys.executable, "-m", "myoarm.host.cli.main", "sim", "serve", *args]
+        # --with-parent: the emulator ends with us, even when we are killed (SIGKILL, OOM)
+        cmd = [sys.executable, "-m", "myoarm.host.cli.main", "sim", "serve", "--with-parent",
+               *args]
         self._proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             start_new_session=True,  # a Ctrl-C of the parent reaches it only through close()

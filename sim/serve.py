@@ -7,7 +7,7 @@ use it for ground truth and faults on demand):
     state                    true joint angles/rates/torques, simulated and wall time, counters,
                              and cpu_s: the emulator's own CPU seconds so far
     drop P | corrupt P       fraction (0…1) of replies dropped / sent with a bad CRC
-    latency S                seconds added before every reply
+    latency S                seconds added before every reply (0…1)
     silence ID | unsilence ID    a servo stops / resumes answering
     overload ID              the servo's motor reports an overload (Shutdown applies)
     hangup                   close the pty as if the adapter were unplugged
@@ -31,6 +31,24 @@ from myoarm.host.model.arm import Arm, Environment
 from myoarm.sim.server import EmulatorServer, Faults, ServoSpec
 
 CONTROL_POLL_S = 0.01
+MAX_LATENCY_S = 1.0  # added reply latency at most: far beyond any packet timeout already
+
+
+def checked_latency_s(seconds: float) -> float:
+    """An added reply latency, s: 0…MAX_LATENCY_S (ValueError otherwise)."""
+    if not 0.0 <= seconds <= MAX_LATENCY_S:  # also refuses NaN
+        raise ValueError(f"latency: expected 0…{MAX_LATENCY_S * 1000:g} ms, got "
+                         f"{seconds * 1000:g} ms")
+    return float(seconds)
+
+
+def checked_servo_id(specs: list[ServoSpec], servo_id: int) -> int:
+    """A servo ID that is on this bus (ValueError naming the ones that are)."""
+    ids = [s.servo_id for s in specs]
+    if servo_id not in ids:
+        raise ValueError(f"no servo with ID {servo_id} on this bus (IDs: "
+                         f"{', '.join(map(str, ids))})")
+    return servo_id
 
 
 @dataclass(frozen=True)
@@ -46,6 +64,7 @@ class ServeOptions:
     overload_ids: tuple[int, ...] = ()
     hangup_after_s: float | None = None
     truth: Path | None = None  # write the true state here (format: sim/truth.py)
+    with_parent: bool = False  # stop when stdin closes: the program that started us is gone
 
 
 def parse_servos(text: str) -> list[ServoSpec]:
@@ -70,8 +89,9 @@ def parse_servos(text: str) -> list[ServoSpec]:
 class _Control:
     """Reads control commands from stdin without blocking the serving loop."""
 
-    def __init__(self, server: EmulatorServer) -> None:
+    def __init__(self, server: EmulatorServer, with_parent: bool = False) -> None:
         self.server = server
+        self.with_parent = with_parent
         self.quit = False
         self._buffer = b""
         self._fd = sys.stdin.fileno() if sys.stdin and not sys.stdin.closed else None
@@ -88,8 +108,10 @@ class _Control:
         if not ready:
             return
         chunk = os.read(self._fd, 4096)
-        if not chunk:  # stdin closed: no more commands, keep serving
+        if not chunk:  # stdin closed: no more commands
             self._fd = None
+            # the parent holds the other end; it closes however the parent dies (SIGKILL too)
+            self.quit = self.with_parent
             return
         self._buffer += chunk
         while b"\n" in self._buffer:
@@ -114,13 +136,13 @@ class _Control:
                     raise ValueError(f"expected a fraction 0…1, got {value}")
                 setattr(f, "drop_replies" if cmd == "drop" else "corrupt_replies", value)
             elif cmd == "latency":
-                f.latency_s = max(0.0, float(args[0]))
+                f.latency_s = checked_latency_s(float(args[0]))
             elif cmd == "silence":
-                f.silent.add(int(args[0]))
+                f.silent.add(checked_servo_id(s.specs, int(args[0])))
             elif cmd == "unsilence":
-                f.silent.discard(int(args[0]))
+                f.silent.discard(checked_servo_id(s.specs, int(args[0])))
             elif cmd == "overload":
-                s.inject_overload(int(args[0]))
+                s.inject_overload(checked_servo_id(s.specs, int(args[0])))
             elif cmd == "hangup":
                 s.hangup()
             elif cmd == "quit":
@@ -164,7 +186,7 @@ def run(options: ServeOptions) -> int:
         server.close()
         raise
     print(path, flush=True)
-    control = _Control(server)
+    control = _Control(server, with_parent=options.with_parent)
     for sid in options.overload_ids:
         server.inject_overload(sid)
 

@@ -31,15 +31,18 @@ from myoarm.host.model.arm import Arm, Environment
 from myoarm.sim.device import Servo
 from myoarm.sim.dispatch import ServoBus
 from myoarm.sim.plant import Plant, SensorNoise
-from myoarm.sim.protocol import PacketParser
+from myoarm.sim.protocol import MAX_LENGTH, PacketParser
 from myoarm.sim.truth import TruthRecorder
-from myoarm.sim.wire import WireSchedule, host_baud
+from myoarm.sim.wire import BITS_PER_BYTE, WireSchedule, host_baud
 
 PHYSICS_GUARD_S = 1e-4  # no physics batch starts when a reply is due sooner than this
 MAX_STALENESS_S = 1e-3  # a request sees measurements at most this old (the physics catches up)
 STALL_SKIP_S = 0.05  # a lag behind the wall clock longer than this is a freeze, not work
 IDLE_WAKE_S = 0.02  # with no traffic, wake this often: truth file, control channel, watchdogs
 IDLE_LAG_S = IDLE_WAKE_S / 2  # a turn advances the physics only when it lags more than this
+# Request bytes that may wait for the wire (see _received). ROBOTIS does not publish the X
+# series' receive buffer; this holds any one instruction the emulator accepts (assumed).
+RX_BUFFER_BYTES = MAX_LENGTH + 7
 MAX_SPIN_S = 5e-4  # the most of a wait that is polled, however late sleeps wake
 BUSY_WIRE_S = 2e-3  # replies due closer together than this are polled for (see _wait_and_read)
 BATCH_STEPS = 64  # physics steps per numba call at most (32 ms at dt 0.5 ms)
@@ -70,6 +73,7 @@ class Stats:
     dropped: int = 0
     corrupted: int = 0
     crc_errors_in: int = 0
+    rx_overflow: int = 0  # request bytes lost: more arrived than the wire could have carried
     physics_steps: int = 0
     physics_batches: int = 0  # numba calls that took those steps
     physics_catchups: int = 0  # loop turns that ended with physics still behind the clock
@@ -300,6 +304,7 @@ class EmulatorServer:
 
     def _handle_bytes(self, data: bytes, now: float) -> None:
         baud = host_baud(self._master) if self._master is not None else None
+        data = self._received(data, now, baud or self.servos[0].baud_bps)
         audible = {s.servo_id for s in self.servos
                    if baud is not None and s.baud_bps == baud and
                    s.servo_id not in self.faults.silent}
@@ -319,6 +324,18 @@ class EmulatorServer:
                 self._busy_wire = due - self._last_reply_due < BUSY_WIRE_S
                 self._last_reply_due = due
                 end = self.wire.free_at
+
+    def _received(self, data: bytes, now: float, baud: int) -> bytes:
+        """What a servo's UART takes of `data`: bytes arrive at the wire's rate, so the ones a
+        pty hands over faster than that queue on the wire's schedule; beyond RX_BUFFER_BYTES of
+        such backlog they overflow and are lost (counted), as in a real receive buffer. A
+        request is thus never answered later than its bytes could have arrived plus that."""
+        backlog = max(0.0, self.wire.free_at - now) * baud / BITS_PER_BYTE
+        room = max(0, RX_BUFFER_BYTES - int(backlog))
+        if len(data) <= room:
+            return data
+        self.stats.rx_overflow += len(data) - room
+        return data[:room]
 
     def _send_due(self, now: float) -> None:
         due = self.wire.next_due()

@@ -73,6 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     faults.add_argument("--hangup-after", metavar="S", type=float,
                         help="close the pty after S seconds of serving, like an unplugged "
                              "adapter")
+    serve.add_argument("--with-parent", action="store_true",
+                       help="stop serving (truth file completed) as soon as stdin closes: "
+                            "the program that started the emulator and holds its control "
+                            "channel has exited, however it died")
     serve.set_defaults(func=run)
 
 
@@ -81,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     from myoarm.host.config import DEFAULT_ARM, load_arm, load_environment
     from myoarm.host.errors import InputError
     from myoarm.sim.bare import BARE_ENVIRONMENT, bare_arm
-    from myoarm.sim.serve import ServeOptions, parse_servos
+    from myoarm.sim.serve import ServeOptions, checked_latency_s, checked_servo_id, parse_servos
     from myoarm.sim.serve import run as serve_run
     from myoarm.sim.server import Faults
 
@@ -96,8 +100,18 @@ def run(args: argparse.Namespace) -> int:
         servos = parse_servos(args.servos or default_servos)
     except ValueError as err:
         raise InputError(str(err)) from None
+    try:
+        latency_s = checked_latency_s(args.latency_ms / 1000.0)
+    except ValueError as err:
+        raise InputError(f"--latency-ms: {err}") from None
+    for option, ids in (("--silent", args.silent), ("--overload", args.overload)):
+        for sid in ids:
+            try:
+                checked_servo_id(servos, sid)
+            except ValueError as err:
+                raise InputError(f"{option}: {err}") from None
     faults = Faults(drop_replies=args.drop, corrupt_replies=args.corrupt,
-                    latency_s=max(0.0, args.latency_ms) / 1000.0, silent=set(args.silent))
+                    latency_s=latency_s, silent=set(args.silent))
     # an unknown model is a ConfigError naming the known ones
     profiles = [load_profile(spec.model) for spec in servos]
     if args.bare:
@@ -112,6 +126,6 @@ def run(args: argparse.Namespace) -> int:
         arm=arm, env=env, servos=servos,
         baud_bps=baud, link=args.link, seed=args.seed, noise_scale=max(0.0, args.noise),
         faults=faults, overload_ids=tuple(args.overload), hangup_after_s=args.hangup_after,
-        truth=Path(args.truth) if args.truth else None,
+        truth=Path(args.truth) if args.truth else None, with_parent=args.with_parent,
     )
     return serve_run(options)
