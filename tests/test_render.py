@@ -17,7 +17,7 @@ from myoarm.host.muscles.shape import belly_radii
 from myoarm.host.render import geometry
 from myoarm.host.render.geometry import BONE_COLOUR, NO_STATE_COLOUR, build_instances
 from myoarm.host.render.offscreen import OffscreenRenderer, RenderError
-from myoarm.host.render.scene import BACKGROUND
+from myoarm.host.render.scene import BACKGROUND, THIN_RADIUS, Camera
 
 W, H = 320, 240
 
@@ -168,3 +168,22 @@ def test_missing_gl_backend_is_one_clear_line(monkeypatch):
         OffscreenRenderer(8, 8)
     message = str(info.value)
     assert "\n" not in message and "MYOARM_GL" in message and "no-such-backend" in message
+
+
+@pytest.mark.parametrize("radius", [0.5 * THIN_RADIUS, 2.0 * THIN_RADIUS])
+def test_thin_and_thick_cylinders_are_both_drawn(renderer, radius):
+    """A cylinder thinner than THIN_RADIUS (a tendon) goes through the low-poly mesh; close up,
+    either fills the middle of the image in its own colour."""
+    from myoarm.host.render.geometry import FrameInstances, segment_matrices
+
+    colour = np.array([[0.2, 0.8, 0.3, 1.0]], dtype=np.float32)
+    model = segment_matrices(np.array([[0.0, -0.05, 0.0]]), np.array([[0.0, 0.05, 0.0]]),
+                             radius).astype(np.float32)
+    inst = FrameInstances(model, colour, np.zeros((0, 4, 4), np.float32),
+                          np.zeros((0, 4), np.float32), np.array([[-0.1] * 3, [0.1] * 3]))
+    camera = Camera(target=(0.0, 0.0, 0.0), distance=12 * radius, elevation=0.0)
+    image = renderer.frame(inst, camera)
+    rgb = pixel(image, (W / 2, H / 2)) / 255.0
+    k = rgb[1] / colour[0, 1]
+    assert 0.3 < k <= 1.01, rgb
+    np.testing.assert_allclose(rgb, k * colour[0, :3], atol=0.06)

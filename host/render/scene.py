@@ -1,9 +1,10 @@
 """The arm scene in moderngl: unit meshes, instanced drawing, lighting, ground grid, camera.
 
-One draw call per primitive kind (cylinders, spheres, grid lines); per instance a mat4 model
-matrix and an RGBA colour in a "16f 4f/i" buffer. Numpy matrices are row-major, GL reads
-column-major: instance matrices are transposed before packing. Lighting: Lambert with a light
-near the camera plus ambient. The same code draws into any framebuffer (offscreen or a window).
+One draw call per primitive kind (cylinders, thin cylinders — the tendons, with fewer sides —,
+spheres, grid lines); per instance a mat4 model matrix and an RGBA colour in a "16f 4f/i"
+buffer. Numpy matrices are row-major, GL reads column-major: instance matrices are transposed
+before packing. Lighting: Lambert with a light near the camera plus ambient. The same code draws
+into any framebuffer (offscreen or a window).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ BACKGROUND = (0.13, 0.14, 0.17)
 GRID_COLOUR = (0.38, 0.40, 0.45)
 GRID_SPACING = 0.05  # m
 AMBIENT = 0.35
+THIN_RADIUS = 0.01  # m: cylinders thinner than this (tendons) are drawn with THIN_SEGMENTS sides
+THIN_SEGMENTS = 8  # a tendon is a few pixels wide: more sides only cost llvmpipe vertex work
 
 _VERTEX = """
 #version 330
@@ -212,7 +215,9 @@ class Scene:
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self.line_program = ctx.program(vertex_shader=_LINE_VERTEX, fragment_shader=_LINE_FRAGMENT)
         self._kinds = {}
-        for kind, (mesh, index) in (("cylinders", cylinder_mesh()), ("spheres", sphere_mesh())):
+        for kind, (mesh, index) in (("cylinders", cylinder_mesh()),
+                                    ("thin cylinders", cylinder_mesh(THIN_SEGMENTS)),
+                                    ("spheres", sphere_mesh())):
             vbo = ctx.buffer(mesh.tobytes())
             ibo = ctx.buffer(index.tobytes())
             inst = ctx.buffer(reserve=64 * 80)
@@ -270,8 +275,11 @@ class Scene:
         # back faces are never seen, and llvmpipe shades every fragment it is given
         self.ctx.enable(moderngl.CULL_FACE)
         self.ctx.front_face = "cw" if flip_y else "ccw"
+        # a cylinder's radius is the length of its model matrix's first column
+        thin = np.linalg.norm(instances.cylinders[:, :3, 0], axis=-1) < THIN_RADIUS
         for kind, models, colours in (
-            ("cylinders", instances.cylinders, instances.cylinder_colour),
+            ("cylinders", instances.cylinders[~thin], instances.cylinder_colour[~thin]),
+            ("thin cylinders", instances.cylinders[thin], instances.cylinder_colour[thin]),
             ("spheres", instances.spheres, instances.sphere_colour),
         ):
             n = self._upload(kind, models, colours)
