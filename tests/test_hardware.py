@@ -157,3 +157,21 @@ def test_unreadable_file(tmp_path, arm):
     with pytest.raises(ConfigError, match="no such file"):
         load_hardware(tmp_path / "missing.toml", arm)
     bad(tmp_path, arm, "port = \n", "line 1", "valid TOML")
+
+
+def test_files_the_loader_refuses_to_read_whole(tmp_path, arm):
+    # as the arm loader (host/config/load.py config_file, load_bounded): one ConfigError each,
+    # at once — /dev/zero would be read forever, a FIFO block the open
+    import os
+
+    fifo = tmp_path / "hw.fifo"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.toml"
+    big.write_text(BASE + "#" * (1 << 20))
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "[" * 100_000)
+    for path, needle in ((tmp_path, "a directory"), ("/dev/zero", "a device or socket"),
+                         (fifo, "a FIFO"), (big, "bytes"), (deep, "nested too deeply")):
+        with pytest.raises(ConfigError, match=needle) as err:
+            load_hardware(path, arm)
+        assert str(path) in str(err.value) and "\n" not in str(err.value)

@@ -17,7 +17,8 @@ from pydantic import Field
 
 from myoarm.firmware_profiles import known_models, load_profile, value_range
 from myoarm.host.config.builtin import builtin_file, resolve
-from myoarm.host.config.schema import Name, PathLike, Spec, load
+from myoarm.host.config.load import config_file, load_bounded
+from myoarm.host.config.schema import Name, PathLike, Spec
 from myoarm.host.errors import ConfigError
 from myoarm.host.model.arm import Arm
 
@@ -102,7 +103,8 @@ def sim_hardware(arm: Arm, baud: int = 1_000_000) -> Hardware:
 
 def load_hardware(path: PathLike, arm: Arm) -> Hardware:
     """Load and check a hardware file for `arm`."""
-    file, spec = load(resolve("hardware", path), HardwareSpec)
+    # a regular file of bounded size, nesting the parser can take (as the arm file)
+    file, spec = load_bounded(config_file(resolve("hardware", path)), HardwareSpec)
     names = arm.joint_names
     by_joint: dict[str, int] = {}
     by_id: dict[int, int] = {}
