@@ -142,13 +142,13 @@ def test_replay_of_the_live_log_writes_the_torque_cross_check(offscreen_run, tmp
     assert main(["replay", str(tmp / "live.jsonl"), "--csv", str(tmp_path / "est.csv")]) == 0
     err = capsys.readouterr().err
     assert "torque cross-check" in err and "emulator truth" in err
-    figures = json.loads((tmp_path / "live-torque.json").read_text())
+    figures = json.loads((tmp_path / "est-torque.json").read_text())
     print(figures["rms_true_pct"], figures["all_motion"])
     # finite and of the right size; the 5 % target itself: tests/test_crosscheck.py (a run of
     # its own, rerun on a failure)
     assert all(0 < v < 25.0 for v in figures["rms_true_pct"].values())
-    assert (tmp_path / "live-torque.png").stat().st_size > 10_000
-    assert (tmp_path / "live-torque.csv").read_text().startswith("t,")
+    assert (tmp_path / "est-torque.png").stat().st_size > 10_000
+    assert (tmp_path / "est-torque.csv").read_text().startswith("t,")
 
 
 def test_switching_environment_changes_the_estimate_not_the_motion(offscreen_run):
