@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -13,11 +14,22 @@ from myoarm.host.cli.common import (
     HelpFormatter,
     add_estimator_argument,
     arm_help,
+    one_line,
 )
 from myoarm.host.io.argtypes import parse_size, positive_rate
 
-EXIT_INTERRUPTED = 130
-EXIT_RUN_FAILED = 1
+
+def finite_seconds(text: str) -> float:
+    """--duration: a finite number of seconds > 0 (inf and nan are numbers to float())."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds (a number > 0), got {text!r}") \
+            from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got "
+                                         f"{text!r}")
+    return value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,10 +59,14 @@ def register(sub: argparse._SubParsersAction) -> None:
             "an RMS % of peak over the last 2 s."
         ),
         epilog=(
-            "Exit status: 0 completed; 1 stopped by a hardware error or a lost port (the log "
-            "is kept); 2 bad input (configuration, an infeasible motion, a missing port, no "
-            "display for the window); 130 interrupted (Ctrl-C, SIGTERM, or the window closed "
-            "before the end)."
+            "Exit status: 0 completed; 1 stopped by a hardware error, the bus watchdog or a "
+            "lost port (the log is kept); 2 bad input (configuration, an infeasible motion, a "
+            "missing port, no display for the window); 3 the log or the emulator's truth file "
+            "could not be written (disk full, read-only, no permission: the file is named; the "
+            "run stops, torque off, the log kept up to there); 4 a servo did not confirm its "
+            "torque off, whatever ended the run (switch the servos' supply off before you go "
+            "near the arm); 130 interrupted (Ctrl-C, SIGTERM, or the window closed before the "
+            "end)."
         ),
     )
     parser.add_argument("--hardware", metavar="NAME|FILE",
@@ -81,7 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_estimator_argument(parser)
     parser.add_argument("--rate", metavar="HZ", type=positive_rate, default=200.0,
                         help="cycles per second (default: 200; at most what the bus carries)")
-    parser.add_argument("--duration", metavar="S", type=float,
+    parser.add_argument("--duration", metavar="S", type=finite_seconds,
                         help="play the motion in S seconds (its T in eq. 25; a Fourier "
                              "motion's period scaled to S / periods; default: the "
                              "motion file's); checked against the servos like any motion")
@@ -111,7 +127,17 @@ def default_log_path() -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from myoarm.host.live.session import LiveRequest, run_session
+    from myoarm.host.live.session import EXIT_FILE_ERROR, RunFileError
+
+    try:
+        return _run(args)
+    except RunFileError as err:  # before the run (nothing moved): not the bad-input status
+        print(f"{PROG}: error: {one_line(str(err))}", file=sys.stderr)
+        return EXIT_FILE_ERROR
+
+
+def _run(args: argparse.Namespace) -> int:
+    from myoarm.host.live.session import EXIT_REFUSED, LiveRequest, run_session
 
     request = LiveRequest(
         hardware=args.hardware, port=args.port,
@@ -134,12 +160,8 @@ def run(args: argparse.Namespace) -> int:
             if "--no-view" not in text:
                 text += "; without a window: myoarm live --no-view"
             print(f"{PROG}: error: {text}", file=sys.stderr)
-            return 2
+            return EXIT_REFUSED
         print(f"view: {stats.frames} frames at {_num(stats.frame_hz, 'fps')}, sample-to-frame "
               f"latency median {_num(stats.latency_ms_median, 'ms')}, p99 "
               f"{_num(stats.latency_ms_p99, 'ms')}", flush=True)
-    if outcome.result.stopped_by == "completed":
-        return 0
-    if outcome.result.stopped_by.startswith(("SIGINT", "SIGTERM", "window closed")):
-        return EXIT_INTERRUPTED
-    return EXIT_RUN_FAILED
+    return outcome.exit_status  # session.py: EXIT_*, the epilog above

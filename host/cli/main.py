@@ -4,7 +4,9 @@ Errors a user can cause — a bad configuration file (ConfigError), bad samples 
 (InputError), an unreadable input or unwritable output (OSError), bad command-line syntax —
 end with exit status 2 and one line on stderr, ``myoarm: error: <message>``. Writers are
 atomic and everything is validated before the first byte is written, so a failed run leaves
-no partial file behind.
+no partial file behind. Ctrl-C is 130. `myoarm live` adds the statuses of a run that moved the
+servos (host/live/session.py, EXIT_*; docs/hardware.md, step 9): 1 stopped by a fault, 3 its log
+or truth file could not be written, 4 a torque-off not confirmed.
 """
 
 from __future__ import annotations

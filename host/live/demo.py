@@ -32,6 +32,7 @@ class DemoResult:
     windowed: bool = False
     stopped_by: str = ""
     extra: dict = field(default_factory=dict)
+    exit_status: int = 0  # the run's, as `myoarm live`'s (session.LiveOutcome.exit_status)
 
 
 def demo_log_path(out_dir: Path) -> Path:
@@ -56,10 +57,12 @@ def run_demo(out_dir: Path, out: TextIO, *, env: str = "B", window: bool | None 
         outcome, _ = run_viewed(request, out, size=size, exit_at_end=True,
                                 linger_s=LINGER_S)
         return DemoResult(log=outcome.log, windowed=True,
-                          stopped_by=outcome.result.stopped_by)
+                          stopped_by=outcome.result.stopped_by,
+                          exit_status=outcome.exit_status)
     outcome = run_session(request, out)
-    result = DemoResult(log=outcome.log, stopped_by=outcome.result.stopped_by)
-    if outcome.result.stopped_by != "completed":
+    result = DemoResult(log=outcome.log, stopped_by=outcome.result.stopped_by,
+                        exit_status=outcome.exit_status)
+    if outcome.exit_status != 0:  # a stopped run, or a torque-off not confirmed
         return result
     result.video, result.sheet = render_demo(outcome.log, env, out_dir, size, progress)
     return result

@@ -80,6 +80,14 @@ def software_version() -> dict[str, str | None]:
     return {"myoarm": ver, "git": git}
 
 
+def _named(err: OSError, path: Path) -> OSError:
+    """`err` with the log's path as its filename: os.write and os.fsync errors carry none, and
+    "No space left on device" alone does not say which file."""
+    if err.filename is not None or err.errno is None:
+        return err
+    return type(err)(err.errno, err.strerror, str(path))
+
+
 def _dumps(obj: Any) -> bytes:
     return (json.dumps(obj, ensure_ascii=False, separators=(",", ":"), allow_nan=False)
             + "\n").encode("utf-8")
@@ -167,6 +175,8 @@ class LogWriter:
         except FileExistsError:
             raise FileExistsError(errno.EEXIST, "a log is already there (not overwriting it)",
                                   str(self.path)) from None
+        except OSError as err:
+            raise _named(err, self.path) from None
         self._lock = threading.Lock()  # fsync thread vs close: never fsync a closed fd
         self._wake = threading.Event()
         self._stop = False
@@ -178,11 +188,15 @@ class LogWriter:
         self.cycles = 0
         try:
             self._write(header)
-            os.fsync(self._fd)
+            self._fsync(self._fd)
             fsync_dir(self.path.parent)  # the new name itself survives a power cut
-        except BaseException:
+        except BaseException as err:
             os.close(self._fd)
             self._fd = None
+            with contextlib.suppress(OSError):  # no header, no log: leave no stub behind
+                self.path.unlink()
+            if isinstance(err, OSError):
+                raise _named(err, self.path) from None
             raise
         self._thread = threading.Thread(target=self._sync_loop, name="myoarm-log-fsync",
                                         daemon=True)
@@ -194,8 +208,17 @@ class LogWriter:
         if self._fd is None:
             raise ValueError(f"{self.path}: the log is closed")
         view = memoryview(line)
-        while view:  # one write in practice; a short write (disk full) continues
-            view = view[os.write(self._fd, view):]
+        try:
+            while view:  # one write in practice; a short write (disk full) continues
+                view = view[os.write(self._fd, view):]
+        except OSError as err:  # disk full, file too large, I/O error: say which file
+            raise _named(err, self.path) from None
+
+    def _fsync(self, fd: int) -> None:
+        try:
+            os.fsync(fd)
+        except OSError as err:
+            raise _named(err, self.path) from None
 
     def write_cycle(self, rec: Any) -> None:
         """Append one cycle (a mapping or an object with the COLUMNS fields)."""
@@ -237,7 +260,7 @@ class LogWriter:
         self._summary_written = True
         with self._lock:
             if self._fd is not None:
-                os.fsync(self._fd)
+                self._fsync(self._fd)
                 self._unsynced = 0
 
     # -- durability ---------------------------------------------------------------------------
@@ -252,7 +275,7 @@ class LogWriter:
                 if self._unsynced:
                     self._unsynced = 0
                     try:
-                        os.fsync(self._fd)
+                        self._fsync(self._fd)
                     except OSError as err:  # reported by the next write_cycle or close
                         self._fsync_error = err
                         return
@@ -268,7 +291,7 @@ class LogWriter:
         self._thread.join()
         fd, self._fd = self._fd, None
         try:
-            os.fsync(fd)
+            self._fsync(fd)
         finally:
             os.close(fd)
         if self._fsync_error is not None:
