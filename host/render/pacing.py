@@ -12,12 +12,14 @@ a clock; `StageTimes` keeps where each frame's time went.
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass, field
 
 import numpy as np
 
 DISPLAY_HZ = 60.0  # a display's refresh rate when it tells none (Xvfb, offscreen)
 STAGES = ("receive", "estimate", "geometry", "draw", "present")
+KEPT_FRAMES = 36_000  # StageTimes keeps the newest this many frames (10 min at 60 frames/s)
 
 
 @dataclass
@@ -49,7 +51,8 @@ class StageTimes:
     and estimate are summed over the samples a frame shows — most are taken while the view
     waits for the period to end, off the frame's own path."""
 
-    rows: list[tuple[float, ...]] = field(default_factory=list)
+    rows: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=KEPT_FRAMES))
     _open: dict[str, float] = field(default_factory=dict)
 
     def add(self, stage: str, seconds: float) -> None:
@@ -60,7 +63,7 @@ class StageTimes:
         self._open.clear()
 
     def median_ms(self) -> dict[str, float | None]:
-        """Median milliseconds of each stage over the frames (None before any frame)."""
+        """Median milliseconds of each stage over the kept frames (None before any frame)."""
         if not self.rows:
             return {s: None for s in STAGES}
         med = np.median(np.asarray(self.rows), axis=0) * 1e3
