@@ -16,6 +16,7 @@ import time
 from collections.abc import Sequence
 
 START_TIMEOUT_S = 60.0  # first start compiles the numba kernels (cached afterwards)
+STDERR_TAIL_BYTES = 4096  # of the emulator's last words, what exit_report keeps
 
 
 class SimProcessError(RuntimeError):
@@ -75,6 +76,27 @@ class SimProcess:
     @property
     def returncode(self) -> int | None:
         return self._proc.poll()
+
+    def exit_report(self, timeout_s: float = 1.0) -> tuple[int | None, str]:
+        """(exit status, its last stderr line without "myoarm: error: ", control characters
+        replaced) once the emulator has exited, waiting up to timeout_s for it (a lost pty: it
+        closes the pty first); (None, "") while it still runs."""
+        try:
+            status = self._proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None, ""
+        text = b""
+        stream = self._proc.stderr
+        if stream is not None and not stream.closed:
+            fd = stream.fileno()
+            while select.select([fd], [], [], 0.05)[0]:
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    break
+                text = (text + chunk)[-STDERR_TAIL_BYTES:]
+        lines = [x.strip() for x in text.decode(errors="replace").splitlines() if x.strip()]
+        last = lines[-1].removeprefix("myoarm: error: ") if lines else ""
+        return status, "".join(c if c.isprintable() else "?" for c in last)[:300]
 
     def close(self, timeout_s: float = 10.0) -> int:
         """SIGTERM, wait; returns the exit status (killed if it does not stop)."""

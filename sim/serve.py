@@ -29,8 +29,10 @@ from pathlib import Path
 
 from myoarm.host.model.arm import Arm, Environment
 from myoarm.sim.server import EmulatorServer, Faults, ServoSpec
+from myoarm.sim.truth import TruthFileError
 
 CONTROL_POLL_S = 0.01
+EXIT_TRUTH_FILE = 3  # the truth file could not be written (the message names it)
 MAX_LATENCY_S = 1.0  # added reply latency at most: far beyond any packet timeout already
 
 
@@ -166,10 +168,8 @@ def run(options: ServeOptions) -> int:
     if options.truth is not None:
         try:
             server.record_truth(options.truth)
-        except OSError as err:
-            from myoarm.host.errors import InputError
-
-            raise InputError(f"--truth {options.truth}: {err.strerror or err}") from None
+        except TruthFileError as err:
+            return _truth_failed(err)
     stop = {"flag": False}
 
     def _stop(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -197,7 +197,17 @@ def run(options: ServeOptions) -> int:
                 server.hangup()
 
     try:
-        server.serve(should_stop=lambda: stop["flag"] or control.quit, on_turn=on_turn)
-    finally:
-        server.close()
+        try:
+            server.serve(should_stop=lambda: stop["flag"] or control.quit, on_turn=on_turn)
+        finally:
+            server.close()  # its last flush of the truth file may fail too
+    except TruthFileError as err:
+        return _truth_failed(err)
     return 0
+
+
+def _truth_failed(err: TruthFileError) -> int:
+    """One line naming the file (the host's session reads it), and EXIT_TRUTH_FILE."""
+    print(f"myoarm: error: --truth {Path(err.filename).resolve()}: {err.strerror}",
+          file=sys.stderr, flush=True)
+    return EXIT_TRUTH_FILE

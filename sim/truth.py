@@ -32,6 +32,7 @@ physics step) copies one row of floats.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -50,6 +51,14 @@ def truth_columns(joint_names) -> list[str]:
     return ["t_host", "t_sim"] + [f"{kind}_{j}" for kind in
                                   ("q", "qd", "qdd", "tau_motor", "tau_arm", "stop")
                                   for j in names]
+
+
+class TruthFileError(OSError):
+    """The truth file could not be written (disk full, file too large, read-only, no
+    permission); str() names it. Nothing more is written after one."""
+
+    def __str__(self) -> str:
+        return f"{self.filename}: {self.strerror}"
 
 
 class TruthRecorder:
@@ -74,9 +83,12 @@ class TruthRecorder:
         self._deadline = plant.t + MAX_UNWRITTEN_S
         self._fmt = ",".join(["%.6f", "%.6f"] + ["%.9g"] * (5 * self.dof)
                              + ["%d"] * self.dof) + "\n"
-        self._file = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
-        self._file.write(",".join(self.columns) + "\n")
-        self._file.flush()
+        try:
+            self._file = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - see close()
+            self._file.write(",".join(self.columns) + "\n")
+            self._file.flush()
+        except OSError as err:
+            raise TruthFileError(err.errno, err.strerror, str(self.path)) from None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -130,9 +142,15 @@ class TruthRecorder:
         tau_motor, qdd, tau_arm = self.plant.true_dynamics(q, qd, servo_tau)
         out = np.concatenate([self._times[:n], rows[:, :2 * d], qdd, tau_motor, tau_arm,
                               self.plant.contact(q)], axis=1)
-        self._file.write((self._fmt * n) % tuple(out.ravel().tolist()))
-        self._file.flush()
         self._n = 0
+        try:
+            self._file.write((self._fmt * n) % tuple(out.ravel().tolist()))
+            self._file.flush()
+        except OSError as err:
+            file, self._file = self._file, None  # nothing more: close() must not fail again
+            with contextlib.suppress(OSError):
+                file.close()
+            raise TruthFileError(err.errno, err.strerror, str(self.path)) from None
 
     def close(self) -> None:
         if self._file is None:

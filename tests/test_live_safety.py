@@ -9,6 +9,7 @@ fails with EFBIG ("File too large"); the emulator child inherits the limit.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import io
 import os
@@ -19,7 +20,7 @@ import time
 
 import pytest
 
-from myoarm.host.live import session
+from myoarm.host.live import run_files
 from myoarm.host.live.session import (
     EXIT_FILE_ERROR,
     EXIT_TORQUE_UNCONFIRMED,
@@ -95,18 +96,33 @@ def test_a_log_whose_header_cannot_be_written_is_one_line_and_nothing_left(tmp_p
     assert not (tmp_path / "run.jsonl").exists()  # no stub of a log
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into folders it may not write")
+@contextlib.contextmanager
+def _unwritable(folder):
+    """A folder this process cannot write: mode 555, or for root (whom modes do not stop) a
+    read-only tmpfs mounted on it. Yields what the error says."""
+    folder.mkdir()
+    if os.geteuid() != 0:
+        folder.chmod(0o555)
+        try:
+            yield "Permission denied"
+        finally:
+            folder.chmod(0o755)
+        return
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(folder)],
+                   check=True)
+    try:
+        yield "Read-only file system"
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
 def test_a_read_only_log_folder_is_refused_before_the_emulator_starts(tmp_path):
     folder = tmp_path / "ro"
-    folder.mkdir()
-    folder.chmod(0o555)
-    try:
+    with _unwritable(folder) as why:
         proc = live(tmp_path, "--sim", "--log", "ro/run.jsonl")
-    finally:
-        folder.chmod(0o755)
-    assert proc.returncode == EXIT_FILE_ERROR, proc.stdout + proc.stderr
-    assert proc.stderr.strip().startswith("myoarm: error: ro/run.jsonl: Permission denied")
-    assert proc.stdout == "" and not any(folder.iterdir())
+        assert proc.returncode == EXIT_FILE_ERROR, proc.stdout + proc.stderr
+        assert proc.stderr.strip().startswith(f"myoarm: error: ro/run.jsonl: {why}")
+        assert proc.stdout == "" and not any(folder.iterdir())
 
 
 class _DiskFullAfter:
@@ -156,14 +172,14 @@ class _CapturedBus:
         return self.bus
 
 
-real_open_bus = session.open_bus
+real_open_bus = run_files.open_bus
 
 
 def test_an_unconfirmed_torque_off_is_not_exit_0(tmp_path, monkeypatch):
     # the emulator drops every reply from the hold phase on: the run completes, but no servo
     # can confirm its torque off
     opened = _CapturedBus()
-    monkeypatch.setattr(session, "open_bus", opened)
+    monkeypatch.setattr(run_files, "open_bus", opened)
     done = []
 
     def deafen(rec):

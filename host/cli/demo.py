@@ -68,4 +68,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"video: {result.video}")
     if result.sheet is not None:
         print(f"contact sheet: {result.sheet}")
-    return 0 if result.stopped_by == "completed" else 1
+    return result.exit_status  # as `myoarm live`'s: 4 when a torque-off was not confirmed

@@ -6,18 +6,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
-import errno
 import math
-import os
-import select
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
 from myoarm.firmware_profiles import load_profile
-from myoarm.host.bus.bus import open_bus
 from myoarm.host.bus.sdk import BusError
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.config import builtin_file, load_arm, load_environment, load_motion
@@ -25,7 +20,16 @@ from myoarm.host.config.hardware import Hardware, load_hardware, sim_hardware
 from myoarm.host.dynamics.motion import motion_range, with_duration
 from myoarm.host.errors import InputError
 from myoarm.host.live.feasibility import require_feasible
-from myoarm.host.live.loop import LiveOptions, LiveResult, Stopped, run_live
+from myoarm.host.live.loop import LiveOptions, LiveResult, run_live
+from myoarm.host.live.run_files import (
+    LogGuard,
+    RunFileError,
+    emulator_end,
+    given_truth,
+    opened_bus,
+    raise_emulator_file_error,
+    require_writable,
+)
 from myoarm.host.model import Motion
 from myoarm.host.recording.log import LogWriter, software_version
 from myoarm.host.recording.metadata import (
@@ -48,21 +52,8 @@ EXIT_FILE_ERROR = 3  # the log or the emulator's truth file could not be written
 EXIT_TORQUE_UNCONFIRMED = 4  # a servo did not confirm its torque off: before every other
 EXIT_INTERRUPTED = 130
 
-# What a full disk, a read-only file system or a missing permission say (os.strerror): a write
-# failing with one of them is the file's fault, not the bus's.
-FILE_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT)
-EMULATOR_EXIT_WAIT_S = 1.0  # a lost emulator pty: how long its child may take to exit
-EMULATOR_STDERR_BYTES = 4096  # of its last words, what is read (the tail is kept)
 TORQUE_ADVICE = ("the torque may still be on: keep clear of the arm, switch the servos' supply "
                  "off, then check the cable and the servos (myoarm scan)")
-
-
-class RunFileError(OSError):
-    """A file of the run (the log, the emulator's truth file) could not be created or written:
-    disk full, read-only file system, no permission. str() names the file."""
-
-    def __str__(self) -> str:
-        return f"{self.filename}: {self.strerror}" if self.filename else str(self.strerror)
 
 
 @dataclass(frozen=True)
@@ -236,8 +227,8 @@ def _prepare(request: LiveRequest) -> _Prepared:
     require_feasible(arm, env, motion, profiles, rate_hz=request.rate_hz)
     url = "sim" if request.sim else (request.port or hardware.port)
     extra = tuple(request.sim_args)
-    _require_writable(Path(request.log))  # every check before this has passed
-    truth = _given_truth(extra)  # a test's own, or none
+    require_writable(Path(request.log))  # every check before this has passed
+    truth = given_truth(extra)  # a test's own, or none
     own_truth = request.sim and truth is None
     if own_truth:  # the emulator's true state, beside the log
         truth = truth_path(request.log).resolve()
@@ -250,12 +241,12 @@ def _prepare(request: LiveRequest) -> _Prepared:
 def _run_on_bus(request: LiveRequest, run: _Prepared, out: TextIO, on_cycle,
                 stop) -> LiveOutcome:
     hardware = run.hardware
-    with _opened(run.url, run.baud, run.sim_args, run.truth) as bus:
+    with opened_bus(run.url, run.baud, run.sim_args, run.truth) as bus:
         servos = ArmServos(bus, hardware)
         try:
             report = servos.connect()
         except BusError:  # the emulator may have died of its truth file meanwhile
-            _raise_emulator_file_error(bus, run.truth)
+            raise_emulator_file_error(bus, run.truth)
             raise
         for warning in report.warnings:
             print(f"warning: {warning}", file=out)
@@ -274,7 +265,7 @@ def _run_on_bus(request: LiveRequest, run: _Prepared, out: TextIO, on_cycle,
         except OSError as err:
             raise RunFileError(err.errno, f"{err.strerror}; nothing moved (the torque was "
                                "not turned on)", str(request.log)) from None
-        guard = _LogGuard(log, lambda stopped_by: _emulator_end(bus, run.truth, stopped_by))
+        guard = LogGuard(log, lambda stopped_by: emulator_end(bus, run.truth, stopped_by))
         options = LiveOptions(rate_hz=request.rate_hz, watchdog_ms=hardware.watchdog_ms,
                               **_recovery_options(run.arm, run.env, hardware, run.profiles))
         result = run_live(servos, run.motion, guard, options, on_cycle=on_cycle, stop=stop)
@@ -286,169 +277,6 @@ def _run_on_bus(request: LiveRequest, run: _Prepared, out: TextIO, on_cycle,
         print(f"soft start: {result.recovery}", file=out)
     _print_result(outcome, request, out)
     return outcome
-
-
-def _given_truth(extra: tuple[str, ...]) -> Path | None:
-    """The --truth FILE among the emulator's extra options (a test's), if any."""
-    for k, word in enumerate(extra[:-1]):
-        if word == "--truth":
-            return Path(extra[k + 1])
-    return None
-
-
-def _require_writable(log: Path) -> None:
-    """Create the log's folder and make sure a file can be made in it, before the bus is
-    opened: a read-only or forbidden folder is found before anything moves."""
-    folder = log.parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as err:
-        raise RunFileError(err.errno, f"{err.strerror} (its folder cannot be written); "
-                           "nothing moved", str(log)) from None
-
-
-class _opened:
-    """open_bus as a context manager that turns an emulator refusing its truth file at start
-    (`myoarm sim serve` exits: "--truth FILE: No space left on device") into a RunFileError."""
-
-    def __init__(self, url: str, baud: int, sim_args: list[str], truth: Path | None) -> None:
-        self._args = (url, baud, sim_args)
-        self._truth = truth
-        self._cm = None
-
-    def __enter__(self):
-        from myoarm.sim.process import SimProcessError
-
-        url, baud, sim_args = self._args
-        try:
-            self._cm = open_bus(url, baud, backend_args=sim_args)
-        except SimProcessError as err:
-            why = _file_reason(str(err))
-            if why is None or self._truth is None:
-                raise
-            raise RunFileError(_ERRNO_OF[why], f"{why} (the emulator's truth file); nothing "
-                               "moved", str(self._truth)) from None
-        return self._cm.__enter__()
-
-    def __exit__(self, *exc):
-        return self._cm.__exit__(*exc)
-
-
-_ERRNO_OF = {os.strerror(e): e for e in FILE_ERRNOS}
-
-
-def _file_reason(text: str) -> str | None:
-    """The file error a message reports (os.strerror of FILE_ERRNOS), if any."""
-    return next((why for why in _ERRNO_OF if why in text), None)
-
-
-class _LogGuard:
-    """The LogWriter as the loop sees it, a failed write turned into a stop: the loop then turns
-    the torque off and ends as for a stop request. (Left alone, run_live lets the OSError out
-    after the torque-off, the summary's write fails the same way and hides it, and no
-    "stopped by" nor torque line is printed.) At the summary, `explain(stopped_by)` may put the
-    cause in better words: (stopped_by, file error or None, whether the emulator exited)."""
-
-    def __init__(self, log: LogWriter, explain) -> None:
-        self._log = log
-        self._explain = explain
-        self.file_error: str | None = None  # "<file>: <why>"
-        self.stopped_by: str | None = None
-        self.emulator_gone = False
-
-    def __getattr__(self, name: str):  # metadata, path, cycles …
-        return getattr(self._log, name)
-
-    def _failed(self, err: OSError) -> None:
-        if self.file_error is None:
-            self.file_error = f"{err.filename or self._log.path}: {err.strerror or err}"
-
-    def write_cycle(self, rec) -> None:
-        try:
-            self._log.write_cycle(rec)
-        except OSError as err:
-            self._failed(err)
-            raise Stopped() from None
-
-    def write_summary(self, summary) -> None:
-        summary = dict(summary)
-        if self.file_error is not None:
-            summary["stopped_by"] = f"log not written: {self.file_error}"
-        else:
-            summary["stopped_by"], self.file_error, self.emulator_gone = self._explain(
-                summary["stopped_by"])
-        self.stopped_by = summary["stopped_by"]
-        try:
-            self._log.write_summary(summary)
-        except OSError as err:  # the disk filled up at the last line: the log ends without it
-            self._failed(err)
-
-    def close(self) -> None:
-        try:
-            self._log.close()
-        except OSError as err:
-            self._failed(err)
-
-
-def _emulator_end(bus, truth: Path | None, stopped_by: str) -> tuple[str, str | None, bool]:
-    """(stopped_by, file error, emulator exited) of a run on the emulator whose port was lost:
-    when its child exited because it could not write its truth file, that is the cause."""
-    sim = getattr(bus, "sim", None)  # sim.bus_backend.SimBus: the emulator's process
-    if sim is None or not stopped_by.startswith("port lost"):
-        return stopped_by, None, False
-    status, words = _emulator_exit(sim)
-    if status is None:  # still serving: it hung up its pty (an injected fault)
-        return stopped_by, None, False
-    why = _file_reason(words)
-    if why is not None:
-        where = truth if truth is not None else "its truth file"
-        return (f"emulator truth file not written: {where}: {why} (the emulator exited with "
-                f"status {status}, the port with it)", f"{where}: {why}", True)
-    said = f": {words}" if words else ""
-    return f"{stopped_by}; the emulator exited with status {status}{said}", None, True
-
-
-def _raise_emulator_file_error(bus, truth: Path | None) -> None:
-    """Raise a RunFileError if the emulator exited because its truth file could not be
-    written (called on a bus error before the run: nothing has moved)."""
-    sim = getattr(bus, "sim", None)
-    if sim is None:
-        return
-    status, words = _emulator_exit(sim)
-    why = _file_reason(words) if status is not None else None
-    if why is not None:
-        raise RunFileError(_ERRNO_OF[why], f"{why} (the emulator's truth file; the emulator "
-                           f"exited with status {status}); nothing moved",
-                           str(truth) if truth is not None else "the emulator's truth file")
-
-
-def _emulator_exit(sim) -> tuple[int | None, str]:
-    """(exit status, last line of its stderr without "myoarm: error: ") of the emulator's child
-    once it has exited (it closes its pty first: give it EMULATOR_EXIT_WAIT_S); (None, "") while
-    it runs."""
-    deadline = time.monotonic() + EMULATOR_EXIT_WAIT_S
-    while sim.returncode is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    status = sim.returncode
-    if status is None:
-        return None, ""
-    # SimProcess keeps the child's stderr to itself (a pipe); read what is left of it
-    stream = getattr(getattr(sim, "_proc", None), "stderr", None)
-    text = b""
-    if stream is not None and not stream.closed:
-        fd = stream.fileno()
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end and select.select([fd], [], [], 0.05)[0]:
-            chunk = os.read(fd, 65536)
-            if not chunk:
-                break
-            text = (text + chunk)[-EMULATOR_STDERR_BYTES:]
-    lines = [line.strip() for line in text.decode(errors="replace").splitlines() if line.strip()]
-    last = lines[-1] if lines else ""
-    last = last.removeprefix("myoarm: error: ")
-    return status, "".join(c if c.isprintable() else "?" for c in last)[:300]
 
 
 RECOVERY_HOLD_FACTOR = 1.5  # Goal PWM while coming off a stop: this much of the holding torque
