@@ -115,11 +115,6 @@ def test_the_sdk_leaf_still_times_out_like_the_sdk(silent_pty):
     _, result, _ = ph.ping(port._port, 1)
     assert result == COMM_RX_TIMEOUT
     assert 0.004 <= time.monotonic() - began < 0.2
-    port.set_reply_spin(1e-4)  # polling around the due time still ends at the timeout
-    _, result, _ = ph.ping(port._port, 1)
-    assert result == COMM_RX_TIMEOUT
-    with pytest.raises(ValueError, match="reply spin"):
-        port.set_reply_spin(1.0)
     port.close()
 
 

@@ -187,42 +187,25 @@ class _PortHandler(PortHandler):
     """
 
     latency_ms = SDK_LATENCY_MS
-    reply_spin_s = 0.0  # poll this stretch either side of a reply's due time (0: sleep only)
     _deadline = 0.0  # time.monotonic() at which the pending packet times out
-    _due = 0.0  # when the pending reply's last byte is due, at the earliest
-    _sent = (0.0, 0)  # (time.monotonic(), bytes) of the last write
-
-    def writePort(self, packet):  # noqa: N802 - the SDK's name
-        written = self.ser.write(packet)
-        self._sent = (time.monotonic(), len(packet))
-        return written
 
     def setPacketTimeout(self, packet_length):  # noqa: N802 - the SDK's name
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + 2.0
-        now = time.monotonic()
-        self._deadline = now + self.packet_timeout / 1000.0 + _TIMEOUT_EPSILON_S
-        sent_at, sent_bytes = self._sent
-        # request and reply on the wire, back to back (Return Delay and adapter add to it)
-        self._due = sent_at + (sent_bytes + packet_length) * self.tx_time_per_byte / 1000.0
+        self._deadline = time.monotonic() + self.packet_timeout / 1000.0 + _TIMEOUT_EPSILON_S
 
     def setPacketTimeoutMillis(self, msec):  # noqa: N802 - the SDK's name
         super().setPacketTimeoutMillis(msec)
         self._deadline = time.monotonic() + msec / 1000.0 + _TIMEOUT_EPSILON_S
-        self._due = self._deadline
 
     def readPort(self, length):  # noqa: N802 - the SDK's name
         data = self.ser.read(length)  # the SDK opens the port with timeout 0: never blocks
         if data or self.packet_timeout == 0:
             return data
-        until = self._deadline
-        if self.reply_spin_s > 0:
-            now = time.monotonic()
-            if now < self._due - self.reply_spin_s:
-                until = self._due - self.reply_spin_s  # asleep until just before it is due
-            elif now < self._due + self.reply_spin_s:
-                return data  # the stretch around the due time: the SDK polls again at once
-        if wait_readable(self.ser.fileno(), until):
+        # Asleep until bytes arrive: select() returns the moment they do. Polling around the
+        # reply's due time instead was measured no faster even flat out (docs/performance.md):
+        # on two cores the poll takes the CPU the emulator or the adapter's driver needs.
+        if wait_readable(self.ser.fileno(), self._deadline):
             return self.ser.read(length)
         return data
 
@@ -328,14 +311,6 @@ class SdkPort:
     @property
     def closed(self) -> bool:
         return self._closed
-
-    def set_reply_spin(self, seconds: float) -> None:
-        """Poll the port for `seconds` either side of the moment a reply is due instead of
-        sleeping through it (waking from a sleep takes up to ~0.1 ms, which a loop near the
-        wire's limit cannot spare); 0, the default, sleeps until the bytes arrive."""
-        if not 0.0 <= seconds <= 0.01:
-            raise ValueError(f"reply spin {seconds} s: expected 0…0.01 s")
-        self._port.reply_spin_s = float(seconds)
 
     def set_baud(self, bps: int) -> None:
         """Reopen at `bps` (servos answer only at their own rate)."""

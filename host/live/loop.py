@@ -29,10 +29,6 @@ from myoarm.host.dynamics.motion import motion_samples
 from myoarm.host.errors import InputError
 from myoarm.host.model import Motion
 
-# A loop faster than this polls for its replies around their due time: waking from a sleep
-# costs up to ~0.1 ms (docs/performance.md), a tenth of such a cycle. Slower loops sleep.
-REPLY_SPIN_ABOVE_HZ = 500.0
-REPLY_SPIN_S = 1e-4
 STALL_S = 1e-3  # wall time a cycle may lose without running before it counts as a stall
 SOFT_START_SPEED_FRACTION = 0.15  # of the slowest servo's no-load speed
 MIN_SOFT_START_S = 1.0
@@ -224,7 +220,6 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if main else None
     period = 1.0 / options.rate_hz
     precise_timers()  # deadlines and replies are waited for asleep, to within a few µs
-    servos.bus.set_reply_spin(REPLY_SPIN_S if options.rate_hz > REPLY_SPIN_ABOVE_HZ else 0.0)
     try:
         first = servos.read_state(time.monotonic() + 0.2)
         if first.missing.any():
@@ -263,7 +258,6 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
     finally:
         if main:
             signal.signal(signal.SIGTERM, previous)
-        servos.bus.set_reply_spin(0.0)
         result.torque_off = servos.torque_off_all()
         try:
             log.write_summary(result.summary(options.rate_hz))
