@@ -103,25 +103,47 @@ def _block(states: Any, field: str, shape: tuple[int, int]) -> np.ndarray:
 
 def write_estimate_csv(path: str | os.PathLike[str], arm: Arm, states: Any) -> Path:
     """Write `states` (a MuscleStates or anything with its fields) to `path` atomically."""
-    cols = estimate_columns(arm)
     estimate_matrix(arm, _rows(states, 0, 0))  # the shapes, before the file is created
-    flags = np.asarray(states.flags)
-    if flags.dtype.kind not in "iub":
-        flags = np.asarray(flags, dtype=float)
-        if not np.all(np.isfinite(flags)) or np.any(flags != np.round(flags)):
-            raise ValueError("flags must be finite integers")
-    is_flag = [c.startswith("flags_") for c in cols]
-    row_fmt = ",".join("%d" if f else "%r" for f in is_flag) + "\n"
-    n = np.asarray(states.t).shape[0]
-    path = Path(path)
-    with atomic_write(path, "w", newline="") as fh:
-        fh.write(",".join(cols) + "\n")
+    with EstimateCsvWriter(path, arm) as out:
+        out.write(states)
+    return Path(path)
+
+
+class EstimateCsvWriter:
+    """The estimate CSV written a part at a time (`write` per chunk of samples, in order): the
+    same bytes as one `write_estimate_csv` of all of them, atomically on leaving the block."""
+
+    def __init__(self, path: str | os.PathLike[str], arm: Arm):
+        self.path = Path(path)
+        self.arm = arm
+        cols = estimate_columns(arm)
+        self._header = ",".join(cols) + "\n"
+        self._row_fmt = ",".join("%d" if c.startswith("flags_") else "%r" for c in cols) + "\n"
+        self._context = atomic_write(self.path, "w", newline="")
+        self._fh: Any = None
+
+    def __enter__(self) -> EstimateCsvWriter:
+        self._fh = self._context.__enter__()
+        self._fh.write(self._header)
+        return self
+
+    def __exit__(self, *exc: Any) -> bool | None:
+        return self._context.__exit__(*exc)
+
+    def write(self, states: Any) -> None:
+        """Append the rows of `states` (its fields over consecutive samples)."""
+        flags = np.asarray(states.flags)
+        if flags.dtype.kind not in "iub":
+            flags = np.asarray(flags, dtype=float)
+            if not np.all(np.isfinite(flags)) or np.any(flags != np.round(flags)):
+                raise ValueError("flags must be finite integers")
+        n = np.asarray(states.t).shape[0]
         # a chunk of rows at a time, as Python floats (%r: the shortest exact repr, 'nan',
         # 'inf'): the whole table as one matrix and one list would take ~1.5 kB a row
         for start in range(0, n, WRITE_CHUNK_ROWS):
-            rows = estimate_matrix(arm, _rows(states, start, start + WRITE_CHUNK_ROWS)).tolist()
-            fh.write("".join(row_fmt % tuple(r) for r in rows))
-    return path
+            rows = estimate_matrix(self.arm,
+                                   _rows(states, start, start + WRITE_CHUNK_ROWS)).tolist()
+            self._fh.write("".join(self._row_fmt % tuple(r) for r in rows))
 
 
 def _rows(states: Any, start: int, stop: int) -> Any:

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
+import tempfile
 from array import array
 from collections.abc import Iterator
 from pathlib import Path
@@ -39,12 +41,13 @@ from typing import Any
 import numpy as np
 
 from myoarm.host.errors import InputError
-from myoarm.host.io.atomic import atomic_write
+from myoarm.host.io.atomic import TEMP_PREFIX, atomic_write
 from myoarm.host.io.limits import MAX_TABLE_BYTES, MAX_TABLE_ROWS, count_lines, input_file
 from myoarm.host.model.arm import Arm
 
 HEADER_ALLOWANCE = 1000  # lines of a table that are not samples: the header, blank lines
 MAX_MOT_HEADER_LINES = HEADER_ALLOWANCE  # a .mot without 'endheader' by then is none
+WRITE_CHUNK_ROWS = 4096  # rows of a .sto/.mot turned into text at a time
 
 # (state name in the model, MuscleStates field) per muscle: Millard2012EquilibriumMuscle's
 STO_FIELDS: tuple[tuple[str, str], ...] = (
@@ -196,32 +199,68 @@ def mot_columns(arm: Arm) -> list[str]:
 MISSING = ("drop", "nan")  # what a row with a missing value becomes
 
 
-def _storage_text(name: str, columns: list[str], data: np.ndarray, in_degrees: bool,
-                  missing: str) -> str:
-    if missing not in MISSING:
-        raise ValueError(f"missing: expected one of {MISSING}, got {missing!r}")
-    left_out = 0
-    if missing == "drop":
-        whole = np.isfinite(data).all(axis=1)
-        left_out = int((~whole).sum())
-        data = data[whole]
-    lines = [name, "version=1", f"nRows={data.shape[0]}", f"nColumns={len(columns)}",
-             f"inDegrees={'yes' if in_degrees else 'no'}", f"rowsLeftOut={left_out}",
-             "endheader", "\t".join(columns)]
-    lines += ["\t".join("NaN" if v != v else repr(v) for v in row) for row in data.tolist()]
-    return "\n".join(lines) + "\n"
+class StorageWriter:
+    """An OpenSim .sto/.mot (module docstring) written a part at a time: `write` per chunk of
+    rows (in order), the file complete and atomic on leaving the block. The header counts the
+    rows, which are known only at the end, so the rows go to an unnamed temporary file beside
+    the output first and follow the header from there: the same bytes as one write of all."""
+
+    def __init__(self, path: str | os.PathLike[str], name: str, columns: list[str],
+                 in_degrees: bool, missing: str = "drop"):
+        if missing not in MISSING:
+            raise ValueError(f"missing: expected one of {MISSING}, got {missing!r}")
+        self.path = Path(path)
+        self._name, self._columns, self._in_degrees = name, columns, in_degrees
+        self._drop = missing == "drop"
+        self._rows = self._left_out = 0
+        self._body: Any = None
+
+    def __enter__(self) -> StorageWriter:
+        folder = self.path.parent if str(self.path.parent) else Path(".")
+        self._body = self._named(lambda: tempfile.TemporaryFile(
+            "w+", encoding="utf-8", newline="\n", dir=folder, prefix=TEMP_PREFIX))
+        return self
+
+    def write(self, data: np.ndarray) -> None:
+        """Append rows: data (n, len(columns)) floats, NaN where a value does not exist."""
+        if self._drop:
+            whole = np.isfinite(data).all(axis=1)
+            self._left_out += int((~whole).sum())
+            data = data[whole]
+        self._rows += data.shape[0]
+        for start in range(0, data.shape[0], WRITE_CHUNK_ROWS):
+            text = "".join("\t".join("NaN" if v != v else repr(v) for v in row) + "\n"
+                           for row in data[start:start + WRITE_CHUNK_ROWS].tolist())
+            self._named(lambda text=text: self._body.write(text))
+
+    def __exit__(self, kind: Any, *exc: Any) -> None:
+        try:
+            if kind is None:
+                with atomic_write(self.path, "w", newline="\n") as fh:
+                    lines = [self._name, "version=1", f"nRows={self._rows}",
+                             f"nColumns={len(self._columns)}",
+                             f"inDegrees={'yes' if self._in_degrees else 'no'}",
+                             f"rowsLeftOut={self._left_out}", "endheader",
+                             "\t".join(self._columns)]
+                    fh.write("\n".join(lines) + "\n")
+                    self._named(lambda: self._body.seek(0))
+                    shutil.copyfileobj(self._body, fh, 1 << 20)
+        finally:
+            self._body.close()
+
+    def _named(self, call):
+        """call(); an OSError of the temporary file names the output (the user's file)."""
+        try:
+            return call()
+        except OSError as err:
+            raise type(err)(err.errno, err.strerror, str(self.path)) from None
 
 
-def _write(path: str | os.PathLike[str], text: str) -> Path:
-    path = Path(path)
-    with atomic_write(path, "w", newline="\n") as fh:
-        fh.write(text)
-    return path
+STO_NAME, MOT_NAME = "myoarm_states", "myoarm_coordinates"  # the files' first header line
 
 
-def write_sto(path: str | os.PathLike[str], arm: Arm, states: Any,
-              name: str = "myoarm_states", missing: str = "drop") -> Path:
-    """Write the estimated states (a MuscleStates) as an OpenSim storage file, atomically."""
+def sto_data(arm: Arm, states: Any) -> np.ndarray:
+    """The .sto table of estimated states (a MuscleStates), (N, len(sto_columns(arm)))."""
     t = np.asarray(states.t, dtype=float)
     if t.ndim != 1:
         raise ValueError(f"states.t must be 1-D, got shape {t.shape}")
@@ -238,16 +277,41 @@ def write_sto(path: str | os.PathLike[str], arm: Arm, states: Any,
             raise ValueError(f"states.{field} has shape {arr.shape}, expected {(n, nm)}")
         blocks.append(arr)
     muscles = np.stack(blocks, axis=2).reshape(n, nm * len(STO_FIELDS))
-    data = np.concatenate([t[:, None], joints, muscles], axis=1)
-    return _write(path, _storage_text(name, sto_columns(arm), data, False, missing))
+    return np.concatenate([t[:, None], joints, muscles], axis=1)
 
 
-def write_mot(path: str | os.PathLike[str], arm: Arm, t, q,
-              name: str = "myoarm_coordinates", missing: str = "drop") -> Path:
-    """Write joint angles q (N, dof) rad at times t (N,) s as an OpenSim motion in degrees."""
+def mot_data(arm: Arm, t, q) -> np.ndarray:
+    """The .mot table of joint angles q (N, dof) rad at times t (N,) s: time, degrees."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if t.ndim != 1 or q.shape != (t.shape[0], arm.dof):
         raise ValueError(f"t {t.shape} and q {q.shape}: expected (N,) and (N, {arm.dof})")
-    data = np.concatenate([t[:, None], np.degrees(q)], axis=1)
-    return _write(path, _storage_text(name, mot_columns(arm), data, True, missing))
+    return np.concatenate([t[:, None], np.degrees(q)], axis=1)
+
+
+def sto_writer(path: str | os.PathLike[str], arm: Arm, missing: str = "drop") -> StorageWriter:
+    """A StorageWriter of estimated states (`write(sto_data(arm, states))` per chunk)."""
+    return StorageWriter(path, STO_NAME, sto_columns(arm), False, missing)
+
+
+def mot_writer(path: str | os.PathLike[str], arm: Arm, missing: str = "drop") -> StorageWriter:
+    """A StorageWriter of measured coordinates (`write(mot_data(arm, t, q))` per chunk)."""
+    return StorageWriter(path, MOT_NAME, mot_columns(arm), True, missing)
+
+
+def write_sto(path: str | os.PathLike[str], arm: Arm, states: Any,
+              name: str = STO_NAME, missing: str = "drop") -> Path:
+    """Write the estimated states (a MuscleStates) as an OpenSim storage file, atomically."""
+    data = sto_data(arm, states)
+    with StorageWriter(path, name, sto_columns(arm), False, missing) as out:
+        out.write(data)
+    return Path(path)
+
+
+def write_mot(path: str | os.PathLike[str], arm: Arm, t, q,
+              name: str = MOT_NAME, missing: str = "drop") -> Path:
+    """Write joint angles q (N, dof) rad at times t (N,) s as an OpenSim motion in degrees."""
+    data = mot_data(arm, t, q)
+    with StorageWriter(path, name, mot_columns(arm), True, missing) as out:
+        out.write(data)
+    return Path(path)

@@ -22,6 +22,7 @@ from scipy.signal import savgol_filter
 
 from myoarm.host.errors import InputError
 from myoarm.host.io.limits import MAX_GRID_SAMPLES
+from myoarm.host.recording.grid import GridPlan, grid_plan, resample_range
 
 QUANTUM_RAD = math.radians(0.088)  # one position count of the XM430/XL430
 MAX_GAP_S = 0.050  # gaps (between finite samples) up to this long are bridged linearly
@@ -35,15 +36,6 @@ def _check_rate(rate_hz: float) -> float:
     if not (math.isfinite(rate) and rate > 0.0):
         raise InputError(f"rate must be a finite number > 0 Hz, got {rate_hz!r}")
     return rate
-
-
-def grid_pieces(t: np.ndarray, rate: float, split_gap_s: float) -> list[tuple[int, int, int]]:
-    """[a, b) index ranges of the samples t split wherever no sample comes for more than
-    `split_gap_s`, each with the size of its grid at `rate` (from t[a] up to t[b - 1])."""
-    cuts = (np.flatnonzero(np.diff(t) > split_gap_s) + 1).tolist()
-    bounds = [0, *cuts, int(t.size)]
-    return [(a, b, int(math.floor((t[b - 1] - t[a]) * rate + 1e-9)) + 1)
-            for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
 def resample_uniform(t, q, rate_hz: float, max_gap_s: float = MAX_GAP_S,
@@ -63,14 +55,23 @@ def resample_uniform(t, q, rate_hz: float, max_gap_s: float = MAX_GAP_S,
     gap_mask (M, dof) is True where q_u is NaN. Times must be finite and strictly increasing.
     """
     rate = _check_rate(rate_hz)
+    t, q = grid_input(t, q)
+    if t.size == 0:
+        return np.empty(0), np.empty((0, q.shape[1])), np.zeros((0, q.shape[1]), bool)
+    plan = plan_grid(t, rate, max(split_gap_s, max_gap_s), max_samples)
+    t_u, q_u = resample_range(t, q, plan, 0, plan.total, max_gap_s)
+    return t_u, q_u, ~np.isfinite(q_u)
+
+
+def grid_input(t, q) -> tuple[np.ndarray, np.ndarray]:
+    """t (N,) and q (N, dof) as float arrays, checked for the grid: finite, strictly
+    increasing times and no infinite angle (NaN marks a missing one)."""
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
         q = q[:, None]
     if t.ndim != 1 or q.shape[0] != t.shape[0]:
         raise InputError(f"t must be (N,) and q (N, dof); got {t.shape} and {q.shape}")
-    if t.size == 0:
-        return np.empty(0), np.empty((0, q.shape[1])), np.zeros((0, q.shape[1]), bool)
     if not np.all(np.isfinite(t)):
         raise InputError("time holds NaN or inf")
     if np.any(np.diff(t) <= 0.0):
@@ -78,34 +79,19 @@ def resample_uniform(t, q, rate_hz: float, max_gap_s: float = MAX_GAP_S,
         raise InputError(f"time is not strictly increasing at sample {i} (t={float(t[i])!r})")
     if np.any(np.isinf(q)):
         raise InputError("angles hold inf")
-    pieces = grid_pieces(t, rate, max(split_gap_s, max_gap_s))  # a bridged gap is never split
-    total = sum(n for _, _, n in pieces) + len(pieces) - 1
-    if total > max_samples:
-        covered = sum(float(t[b - 1] - t[a]) for a, b, _ in pieces)
-        raise InputError(f"{total:,} grid samples at {rate:g} Hz over the {covered:g} s that "
-                         f"hold samples; at most {max_samples:,} (docs/formats.md, \"Input "
-                         "limits\")")
-    parts = []
-    for k, (a, _, n) in enumerate(pieces):
-        parts.append(t[a] + np.arange(n) / rate)
-        if k + 1 < len(pieces):  # one empty sample after the piece: the split shows as a gap
-            parts.append(parts[-1][-1:] + 1.0 / rate)
-    t_u = np.concatenate(parts)
-    n = t_u.size
-    q_u = np.full((n, q.shape[1]), np.nan)
-    for j in range(q.shape[1]):
-        ok = np.isfinite(q[:, j])
-        tj, qj = t[ok], q[ok, j]
-        if tj.size == 0:
-            continue
-        k = np.searchsorted(tj, t_u, side="left")  # tj[k-1] < t_u <= tj[k]
-        exact = (k < tj.size) & (tj[np.minimum(k, tj.size - 1)] == t_u)
-        lo = np.clip(k - 1, 0, tj.size - 1)
-        hi = np.clip(k, 0, tj.size - 1)
-        inside = (k > 0) & (k < tj.size) & ((tj[hi] - tj[lo]) <= max_gap_s + 1e-12)
-        vals = np.interp(t_u, tj, qj)
-        q_u[inside | exact, j] = vals[inside | exact]
-    return t_u, q_u, ~np.isfinite(q_u)
+    return t, q
+
+
+def plan_grid(t: np.ndarray, rate: float, split_gap_s: float, max_samples: int) -> GridPlan:
+    """The grid's pieces (myoarm.host.recording.grid.grid_plan), refused with an InputError when
+    they hold more than `max_samples` samples: before any is made."""
+    plan = grid_plan(t, rate, split_gap_s)
+    if plan.total > max_samples:
+        covered = float(np.sum(t[np.append(plan.start[1:] - 1, t.size - 1)] - t[plan.start]))
+        raise InputError(f"{plan.total:,} grid samples at {rate:g} Hz over the {covered:g} s "
+                         f"that hold samples; at most {max_samples:,} (docs/formats.md, "
+                         "\"Input limits\")")
+    return plan
 
 
 def window_length(rate_hz: float, window_s: float | None = None) -> int:
