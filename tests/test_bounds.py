@@ -25,6 +25,7 @@ from myoarm.host.io.limits import MAX_GRID_SAMPLES, MAX_RUN_CYCLES, shown
 from myoarm.host.recording import exchange, reader
 from myoarm.host.recording.filters import resample_uniform
 from myoarm.host.recording.log import LogFormatError, LogWriter, read_log
+from myoarm.host.replay import stream
 from myoarm.host.replay.pipeline import load_source, replay
 
 ARM = load_arm("servo-arm")
@@ -96,11 +97,16 @@ def _source(t, q):
     return as_source(Source(path=Path("mem.csv"), kind="csv", joints=("J1", "J2"), t=t, q=q), ARM)
 
 
-def test_a_grid_beyond_the_limit_is_refused_before_it_is_made(tmp_path, capsys):
+def test_a_grid_beyond_the_limit_is_refused_before_it_is_made(tmp_path, capsys, monkeypatch):
     # a 1 kHz burst sets the rate, then a sample every 0.9 s (no split): ~1.08 M grid samples
     t = np.concatenate([np.arange(2000) / 1000, 2.0 + 0.9 * np.arange(1200)])
     src = tmp_path / "sparse.csv"
     src.write_text("t,q_J1,q_J2\n" + "".join(f"{v!r},0.1,1.0\n" for v in t.tolist()))
+    # held whole (the window, frames, the cross-check): MAX_GRID_SAMPLES
+    with pytest.raises(InputError, match=f"at most {MAX_GRID_SAMPLES:,}"):
+        replay(ARM, load_environment("B"), load_source(src, ARM))
+    # streamed (--csv, --sto, --mot): MAX_STREAM_GRID_SAMPLES, here lowered to the same
+    monkeypatch.setattr(stream, "MAX_STREAM_GRID_SAMPLES", MAX_GRID_SAMPLES)
     assert main(["replay", str(src), "--csv", str(tmp_path / "o.csv")]) == 2
     err = one_error(capsys)
     assert str(src) in err and f"at most {MAX_GRID_SAMPLES:,}" in err and "Input limits" in err

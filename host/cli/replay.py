@@ -210,6 +210,8 @@ def run(args: argparse.Namespace) -> int:
     if args.view:
         check_view_span(source)
     options = estimator_options(args)
+    if not args.view and args.out is None:
+        return _run_streamed(arm, env, source, options, args)
     states, extras = replay(arm, env, source, options=options)
     written = []
     if args.out is not None:
@@ -232,6 +234,22 @@ def run(args: argparse.Namespace) -> int:
                            options)
     if args.sto is not None:
         written.append(_write_sto(args.sto, arm, states, args.missing))
+    for path in written:
+        print(path)
+    return 0
+
+
+def _run_streamed(arm, env, source, options, args: argparse.Namespace) -> int:
+    """--csv, --sto, --mot without a window or frames: the grid a chunk at a time, in flat
+    memory (myoarm.host.replay.stream); the same files and bytes as the whole-grid replay."""
+    from myoarm.host.replay.stream import stream_replay
+
+    paths = stream_replay(arm, env, source, options, csv=args.csv, sto=args.sto, mot=args.mot,
+                          missing=args.missing)
+    written = [paths[k] for k in ("csv", "mot") if k in paths]
+    if source.log is not None:
+        written += write_torque_check(arm, env, source.log, args)
+    written += [paths["sto"]] if "sto" in paths else []
     for path in written:
         print(path)
     return 0

@@ -4,7 +4,11 @@ what was expected, never a MemoryError, a RecursionError or a read that blocks.
 
 The memory figures behind the sample limits: the estimator's states take ≈ 450 bytes a sample
 (two joints, four muscles) and the replay's filter and outputs about as much again, so
-MAX_GRID_SAMPLES keeps `myoarm replay` near 1 GB; `myoarm estimate` needs less (no filter).
+MAX_GRID_SAMPLES keeps a replay held whole in memory (its window, rendered frames, the torque
+cross-check) near 1 GB; `myoarm estimate` needs less (no filter). `myoarm replay --csv/--sto/
+--mot` streams the grid in chunks (myoarm.host.replay.stream) in flat memory: its grid limit,
+MAX_STREAM_GRID_SAMPLES, bounds time and disk, and what grows with the input is the source's
+compact columns, bounded by MAX_TABLE_ROWS and MAX_LOG_CYCLES.
 """
 
 from __future__ import annotations
@@ -22,9 +26,10 @@ MAX_LOG_BYTES = 1024 * MiB  # a live log
 MAX_LOG_LINE_BYTES = 16 * MiB  # one line of a log (the header carries the config files' text)
 MAX_LOG_CYCLES = 2_000_000  # cycle records in a log
 MAX_TABLE_BYTES = 512 * MiB  # an angle CSV or an OpenSim .mot
-MAX_TABLE_ROWS = 5_000_000  # data rows of an angle CSV or .mot
+MAX_TABLE_ROWS = 12_000_000  # data rows of an angle CSV or .mot: ≈ 8 bytes a value kept
 # Samples that are computed
-MAX_GRID_SAMPLES = 1_000_000  # the replay's grid (≈ 83 min at 200 Hz, ≈ 17 min at 1 kHz)
+MAX_GRID_SAMPLES = 1_000_000  # a replay held whole (≈ 83 min at 200 Hz, ≈ 17 min at 1 kHz)
+MAX_STREAM_GRID_SAMPLES = 20_000_000  # streamed replay: ≈ 15 min and ≈ 11 GB of estimate CSV
 MAX_ESTIMATE_SAMPLES = 1_000_001  # `myoarm estimate`: rate × duration + 1
 MAX_RUN_CYCLES = 900_000  # a live run's motion, duration × rate: its log stays replayable
 MAX_VIEW_SECONDS = 3600.0  # the replay window's animation (200 frames/s from t = 0)

@@ -29,6 +29,7 @@ Times must be finite and strictly increasing.
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import shutil
@@ -83,6 +84,36 @@ def _check_time(path: Path, t: np.ndarray, linenos, col: str) -> None:
                          f"does not increase (previous {float(t[i - 1])!r})")
 
 
+class _Columns:
+    """Parsed rows kept as compact columns, 8 bytes a value and nothing else: the times, the
+    angles row by row, and the line numbers only where they do not follow on (blank lines),
+    for messages (`rows[i]` is row i's line number)."""
+
+    def __init__(self, dof: int):
+        self.dof = dof
+        self._t, self._q = array("d"), array("d")
+        self._jump_rows, self._jump_lines = array("q"), array("q")
+        self._last_line = -1
+
+    def add(self, lineno: int, values: list[float]) -> None:
+        """Row (t, q_1 … q_dof) from line `lineno`."""
+        if lineno != self._last_line + 1:
+            self._jump_rows.append(len(self._t))
+            self._jump_lines.append(lineno)
+        self._last_line = lineno
+        self._t.append(values[0])
+        self._q.extend(values[1:])
+
+    def __getitem__(self, row: int) -> int:
+        k = bisect.bisect_right(self._jump_rows, row) - 1
+        return self._jump_lines[k] + (row - self._jump_rows[k])
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t (N,), q (N, dof)) over the columns' memory, not copies of it."""
+        t = np.frombuffer(self._t, dtype=float)
+        return t, np.frombuffer(self._q, dtype=float).reshape(t.size, self.dof)
+
+
 def _table_lines(path: Path) -> Iterator[tuple[int, str]]:
     """(line number, text) of an angle CSV or .mot, a line at a time, after the checks of
     docs/formats.md, "Input limits": a regular file of at most MAX_TABLE_BYTES and
@@ -111,7 +142,7 @@ def read_angles_csv(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray,
     if header != want:
         raise InputError(f"{path}: line 1: header {','.join(header)!r} is not "
                          f"{','.join(want)!r} (joint names from the arm file)")
-    values, linenos = array("d"), array("q")
+    rows = _Columns(len(want) - 1)
     for k, line in lines:
         if not line.strip():
             continue
@@ -119,11 +150,10 @@ def read_angles_csv(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray,
         if len(fields) != len(want):
             raise InputError(f"{path}: line {k}: {len(fields)} values, the header has "
                              f"{len(want)}")
-        values.extend(_number(path, k, c, f) for c, f in zip(want, fields, strict=True))
-        linenos.append(k)
-    data = np.frombuffer(values, dtype=float).reshape(len(linenos), len(want))
-    _check_time(path, data[:, 0], linenos, "t")
-    return data[:, 0].copy(), data[:, 1:].copy()
+        rows.add(k, [_number(path, k, c, f) for c, f in zip(want, fields, strict=True)])
+    t, q = rows.arrays()
+    _check_time(path, t, rows, "t")
+    return t, q
 
 
 def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.ndarray]:
@@ -166,22 +196,20 @@ def read_mot(path: str | os.PathLike[str], arm: Arm) -> tuple[np.ndarray, np.nda
             raise InputError(f"{path}: line {header_line}: {what} column named {j!r} or "
                              f"'/jointset/{j}/{j}/value' (case-insensitive) among {names}")
         index.append(hits[0])
-    values, linenos = array("d"), array("q")
+    rows = _Columns(len(index) - 1)
     for n, line in lines:
         if not line.strip():
             continue
         fields = line.split()
         if len(fields) != len(names):
             raise InputError(f"{path}: line {n}: {len(fields)} values, {len(names)} columns")
-        values.extend(_number(path, n, "t" if i == index[0] else names[i], fields[i])
-                      for i in index)
-        linenos.append(n)
-    data = np.frombuffer(values, dtype=float).reshape(len(linenos), len(index))
-    _check_time(path, data[:, 0], linenos, names[index[0]])
-    q = data[:, 1:].copy()
+        rows.add(n, [_number(path, n, "t" if i == index[0] else names[i], fields[i])
+                     for i in index])
+    t, q = rows.arrays()
+    _check_time(path, t, rows, names[index[0]])
     if in_degrees:
-        q = np.radians(q)
-    return data[:, 0].copy(), q
+        np.radians(q, out=q)
+    return t, q
 
 
 def sto_columns(arm: Arm) -> list[str]:

@@ -116,7 +116,7 @@ def _median_interval(t: np.ndarray) -> float:
     t = np.asarray(t, dtype=float)
     if t.size < 2:
         raise InputError(f"need at least 2 samples to find the sample rate, got {t.size}")
-    dt = float(np.median(np.diff(t)))
+    dt = float(np.median(np.diff(t), overwrite_input=True))  # no second copy of N floats
     if not (math.isfinite(dt) and dt > 0.0):
         raise InputError(f"times must be finite and strictly increasing (median step {dt!r})")
     return dt
