@@ -71,8 +71,10 @@ Side files of a log (the torque cross-check, docs/formats.md), named after the o
 Inputs are never overwritten: no output may be LOG, the --arm or --env file or the log's
 truth file, nor another output (e.g. --csv x.csv --sto x.csv, or --sto x-torque.json with
 --csv x.csv). Limits (docs/formats.md, "Input limits"): a log at most 1 GiB and 2,000,000
-cycles, a CSV or .mot at most 512 MiB and 5,000,000 rows, the grid at most 1,000,000 samples.
-Everything is checked before the first file is written; all files are written atomically."""
+cycles, a CSV or .mot at most 512 MiB and 12,000,000 rows; the grid at most 20,000,000
+samples with --csv, --sto, --mot alone (made and written a chunk at a time, in flat memory),
+1,000,000 with --view or --out (held whole). Everything is checked before the first file is
+written; all files are written atomically."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:

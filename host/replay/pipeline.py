@@ -21,8 +21,9 @@ Anything else is one InputError naming the file and what was expected.
    more than filters.SPLIT_GAP_S (1 s; more than the bridged-gap limit when that is longer) the grid
    is split there rather than stretched over the empty span: each piece has its grid from its
    first sample, and one empty (NaN) grid sample 1/rate after a piece's end marks the split,
-   so the output's time jumps over the span. The whole grid holds at most MAX_GRID_SAMPLES
-   (myoarm.host.io.limits, docs/formats.md "Input limits"), checked before it is made.
+   so the output's time jumps over the span. A grid held whole holds at most MAX_GRID_SAMPLES
+   (myoarm.host.io.limits, docs/formats.md "Input limits"), checked before it is made; the
+   same pipeline a chunk at a time is myoarm.host.replay.stream.
 2. missing samples are never zero-filled: a gap between a joint's finite samples of at most
    max(MAX_GAP_S = 50 ms, GAP_FACTOR = 2.5 × the median interval) is bridged by the straight
    line between its ends; a longer gap stays NaN (the second term only matters for sources
