@@ -19,6 +19,7 @@ out every 0.1 s and completed on every way out (SIGTERM, SIGINT, SIGHUP, quit, a
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import select
@@ -33,6 +34,9 @@ from myoarm.sim.truth import TruthFileError
 
 CONTROL_POLL_S = 0.01
 EXIT_TRUTH_FILE = 3  # the truth file could not be written (the message names it)
+EXIT_BAD_INPUT = 2  # as every myoarm command: e.g. --truth in a folder that does not exist
+# a full disk, a read-only file system, no permission: the machine's state, not a wrong path
+DISK_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT)
 MAX_LATENCY_S = 1.0  # added reply latency at most: far beyond any packet timeout already
 
 
@@ -169,7 +173,7 @@ def run(options: ServeOptions) -> int:
         try:
             server.record_truth(options.truth)
         except TruthFileError as err:
-            return _truth_failed(err)
+            return _truth_failed(err, at_start=True)
     stop = {"flag": False}
 
     def _stop(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -206,8 +210,9 @@ def run(options: ServeOptions) -> int:
     return 0
 
 
-def _truth_failed(err: TruthFileError) -> int:
-    """One line naming the file (the host's session reads it), and EXIT_TRUTH_FILE."""
+def _truth_failed(err: TruthFileError, at_start: bool = False) -> int:
+    """One line naming the file (the host's session reads it); EXIT_TRUTH_FILE, or
+    EXIT_BAD_INPUT for a path that cannot be created for another reason before serving."""
     print(f"myoarm: error: --truth {Path(err.filename).resolve()}: {err.strerror}",
           file=sys.stderr, flush=True)
-    return EXIT_TRUTH_FILE
+    return EXIT_BAD_INPUT if at_start and err.errno not in DISK_ERRNOS else EXIT_TRUTH_FILE
