@@ -115,6 +115,11 @@ def test_the_sdk_leaf_still_times_out_like_the_sdk(silent_pty):
     _, result, _ = ph.ping(port._port, 1)
     assert result == COMM_RX_TIMEOUT
     assert 0.004 <= time.monotonic() - began < 0.2
+    port.poll_replies(True)  # a loop near the wire's limit: the SDK's own polling, same timeout
+    cpu, began = time.thread_time(), time.monotonic()
+    _, result, _ = ph.ping(port._port, 1)
+    assert result == COMM_RX_TIMEOUT
+    assert time.thread_time() - cpu > 0.5 * (time.monotonic() - began)  # it did poll
     port.close()
 
 

@@ -187,6 +187,7 @@ class _PortHandler(PortHandler):
     """
 
     latency_ms = SDK_LATENCY_MS
+    poll = False  # poll for replies as the SDK does (a loop near the wire's limit) or sleep
     _deadline = 0.0  # time.monotonic() at which the pending packet times out
 
     def setPacketTimeout(self, packet_length):  # noqa: N802 - the SDK's name
@@ -200,11 +201,9 @@ class _PortHandler(PortHandler):
 
     def readPort(self, length):  # noqa: N802 - the SDK's name
         data = self.ser.read(length)  # the SDK opens the port with timeout 0: never blocks
-        if data or self.packet_timeout == 0:
+        if data or self.packet_timeout == 0 or self.poll:
             return data
-        # Asleep until bytes arrive: select() returns the moment they do. Polling around the
-        # reply's due time instead was measured no faster even flat out (docs/performance.md):
-        # on two cores the poll takes the CPU the emulator or the adapter's driver needs.
+        # Asleep until bytes arrive: select() returns the moment they do.
         if wait_readable(self.ser.fileno(), self._deadline):
             return self.ser.read(length)
         return data
@@ -311,6 +310,12 @@ class SdkPort:
     @property
     def closed(self) -> bool:
         return self._closed
+
+    def poll_replies(self, on: bool) -> None:
+        """Poll for replies (the SDK's own way: a core for the whole wire time) instead of
+        sleeping until their bytes arrive. Only for a loop near the wire's limit: flat out at
+        1 Mbps it held 0.85 of the limit polling, 0.79–0.86 sleeping (docs/performance.md)."""
+        self._port.poll = bool(on)
 
     def set_baud(self, bps: int) -> None:
         """Reopen at `bps` (servos answer only at their own rate)."""

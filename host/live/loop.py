@@ -22,13 +22,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from myoarm.host.bus.clock import RunQueueClock, precise_timers, sleep_until
+from myoarm.host.bus.clock import SPIN_S, RunQueueClock, precise_timers, sleep_until
 from myoarm.host.bus.sdk import BusError, CommCorrupt, CommTimeout, PortError, StatusError
 from myoarm.host.bus.servos import ArmServos
 from myoarm.host.dynamics.motion import motion_samples
 from myoarm.host.errors import InputError
 from myoarm.host.model import Motion
 
+# A loop up to FAST_LOOP_HZ sleeps for its cycle starts and its replies: a sleep wakes ≈ 75 µs
+# late (p99 ≈ 0.2 ms), well inside the 0.5 ms jitter target, where polling the last 0.1 ms of
+# each wait costs 2 % of a core at 200 Hz. A faster loop, near the wire's limit, polls both:
+# its jitter and its rate need it (docs/performance.md, "Lean real time").
+FAST_LOOP_HZ = 500.0
 STALL_S = 1e-3  # wall time a cycle may lose without running before it counts as a stall
 SOFT_START_SPEED_FRACTION = 0.15  # of the slowest servo's no-load speed
 MIN_SOFT_START_S = 1.0
@@ -220,6 +225,7 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if main else None
     period = 1.0 / options.rate_hz
     precise_timers()  # deadlines and replies are waited for asleep, to within a few µs
+    servos.bus.poll_replies(options.rate_hz > FAST_LOOP_HZ)
     try:
         first = servos.read_state(time.monotonic() + 0.2)
         if first.missing.any():
@@ -258,6 +264,7 @@ def run_live(servos: ArmServos, motion: Motion, log, options: LiveOptions = Live
     finally:
         if main:
             signal.signal(signal.SIGTERM, previous)
+        servos.bus.poll_replies(False)
         result.torque_off = servos.torque_off_all()
         try:
             log.write_summary(result.summary(options.rate_hz))
@@ -275,10 +282,11 @@ def _run_cycles(servos, plan, payloads, log, options, period, result, on_cycle, 
     last_start = None
     last_command = None
     watchdog_s = options.watchdog_ms / 1000.0
+    spin_s = SPIN_S if options.rate_hz > FAST_LOOP_HZ else 0.0
     with RunQueueClock() as run_queue:
         while True:
             deadline = t0 + k * period
-            sleep_until(deadline)
+            sleep_until(deadline, spin_s=spin_s)
             start = time.monotonic()
             queued_start = run_queue.waited_s()
             late = start - deadline > STALL_S
