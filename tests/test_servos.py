@@ -351,6 +351,19 @@ def test_torque_off_all(bus, servos):
     assert servos.torque_off_all() == {"J1": True, "J2": False}  # never raises
 
 
+def test_torque_off_all_is_confirmed_on_a_bus_that_loses_half_its_replies(bus, servos):
+    # the SYNC_WRITE gets no reply, so it always arrives; each read-back then has even odds
+    confirmed = 0
+    for _ in range(5):
+        servos.torque(True)
+        bus.sim.command("drop 0.5")
+        result = servos.torque_off_all()
+        bus.sim.command("drop 0")
+        assert ok(lambda: bus.read(1, TORQUE, 1))[0] == b"\x00"  # off, confirmed or not
+        confirmed += sum(result.values())
+    assert confirmed >= 9  # of 10: 8 read-backs each; three tries of write-and-read gave ~6
+
+
 def test_torque_off_all_after_a_hangup():
     with SimBus(["--noise", "0"]) as b:
         s = ArmServos(b, HW)

@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 RETRY_WINDOW_S = 0.3  # setup and connect retry lost replies for at least this long
 TRIES = 3  # attempts of a call whose reply went missing (a host stall can outlast a timeout)
+TORQUE_OFF_TRIES = 8  # read-backs of Torque Enable 0 per servo on the way out (a lossy bus)
 STATE_ADDR, STATE_SIZE = 126, 10  # Present Current/Load (2), Velocity (4), Position (4)
 LOAD_FRACTION_PER_UNIT = 0.001  # Present Load is in 0.1 % of stall torque (e-manual)
 TIME_BASED_PROFILE = 0b100  # Drive Mode bit 2: Profile Velocity/Acceleration are times (ms)
@@ -406,9 +407,17 @@ class ArmServos:
         except Exception:  # noqa: BLE001 - best effort: the unicast writes follow
             pass
         for js in self.joints:
-            for _ in range(TRIES):
+            # read back first: the SYNC_WRITE has most likely done it, and a lost reply then
+            # costs one read, not a write and a read (a lossy bus confirms far more often)
+            for attempt in range(TORQUE_OFF_TRIES):
                 try:
-                    self.bus.write(js.servo_id, 64, 1, 0)
+                    if attempt:
+                        self.bus.write(js.servo_id, 64, 1, 0)
+                except PortError:
+                    return confirmed
+                except Exception:  # noqa: BLE001 - never raise on an exit path
+                    pass
+                try:
                     raw, _ = self.bus.read(js.servo_id, 64, 1)
                     if raw[0] == 0:
                         confirmed[js.joint] = True
