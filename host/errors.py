@@ -6,7 +6,13 @@ InputError: bad samples handed to the algorithms (NaN/inf, out of range, non-inc
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
+
+# What a full disk, a read-only file system or a missing permission raise on a write: the
+# machine's state, not a wrong path or bad data (the live run's and the emulator's exit 3).
+UNWRITABLE_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM,
+                     errno.EDQUOT)
 
 
 class ConfigError(ValueError):

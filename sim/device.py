@@ -487,9 +487,7 @@ class Servo:
         return math.inf
 
     def _check_watchdog(self, now: float) -> None:
-        limit = self.get("Bus Watchdog")
-        if (self.torque_enabled and 1 <= limit <= 127
-                and now - self._last_instruction > limit * 0.02):
+        if now > self.watchdog_due():
             self.set("Bus Watchdog", -1)
             self._hold = self.get("Present Position") - self._offset
 

@@ -19,7 +19,6 @@ out every 0.1 s and completed on every way out (SIGTERM, SIGINT, SIGHUP, quit, a
 
 from __future__ import annotations
 
-import errno
 import json
 import os
 import select
@@ -28,6 +27,7 @@ import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from myoarm.host.errors import UNWRITABLE_ERRNOS
 from myoarm.host.model.arm import Arm, Environment
 from myoarm.sim.server import EmulatorServer, Faults, ServoSpec
 from myoarm.sim.truth import TruthFileError
@@ -35,8 +35,6 @@ from myoarm.sim.truth import TruthFileError
 CONTROL_POLL_S = 0.01
 EXIT_TRUTH_FILE = 3  # the truth file could not be written (the message names it)
 EXIT_BAD_INPUT = 2  # as every myoarm command: e.g. --truth in a folder that does not exist
-# a full disk, a read-only file system, no permission: the machine's state, not a wrong path
-DISK_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT)
 MAX_LATENCY_S = 1.0  # added reply latency at most: far beyond any packet timeout already
 
 
@@ -215,4 +213,4 @@ def _truth_failed(err: TruthFileError, at_start: bool = False) -> int:
     EXIT_BAD_INPUT for a path that cannot be created for another reason before serving."""
     print(f"myoarm: error: --truth {Path(err.filename).resolve()}: {err.strerror}",
           file=sys.stderr, flush=True)
-    return EXIT_BAD_INPUT if at_start and err.errno not in DISK_ERRNOS else EXIT_TRUTH_FILE
+    return EXIT_BAD_INPUT if at_start and err.errno not in UNWRITABLE_ERRNOS else EXIT_TRUTH_FILE

@@ -16,6 +16,7 @@ Watchdog would trip or a Hardware Error bit changes).
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import resource
@@ -256,7 +257,7 @@ class EmulatorServer:
         """Steps until the first armed Bus Watchdog is due (≥ 1): a batch stops there, so the
         servo holds from the very step it trips, as it would with one check per step."""
         due = min(s.watchdog_due() for s in self.servos)
-        if due == float("inf"):
+        if math.isinf(due):
             return BATCH_STEPS
         return max(1, int((due - self.plant.t) / self.plant.dt) + 1)
 

@@ -43,7 +43,6 @@ from myoarm.sim.plant import Plant
 FLUSH_S = 0.1  # s of simulated time between writes, when the wire is idle
 MAX_UNWRITTEN_S = 0.4  # written then even with a reply waiting (crash tolerance ≤ 0.5 s)
 _BLOCK = 4096  # rows buffered at most (a write also happens when the block is full)
-MAX_BATCH = 256  # rows one rows_for() may ask for
 
 
 def truth_columns(joint_names) -> list[str]:
@@ -98,13 +97,8 @@ class TruthRecorder:
 
     def record(self, t0: float) -> None:
         """The state after the step just taken; t0: the server's monotonic time of sim t = 0."""
-        plant = self.plant
-        t = plant.t
-        self._times[self._n] = t0 + t, t
-        plant.truth_into(self._state[self._n])
-        self._n += 1
-        if self._n == _BLOCK or t >= self._deadline:
-            self.flush()
+        self.plant.truth_into(self.rows_for(1)[0])
+        self.recorded(1, t0)
 
     def rows_for(self, n: int) -> np.ndarray:
         """Room for the true state after each of the next n steps (n ≤ the buffer), in the

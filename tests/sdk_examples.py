@@ -13,6 +13,7 @@ this is a script to run by hand on a checkout, not part of `make test` (docs/har
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import pty
 import re
@@ -73,14 +74,13 @@ def serve(myoarm: str, example: Example, link: Path) -> subprocess.Popen:
     return proc
 
 
-def drive(script: Path, example: Example, timeout_s: float = 60.0) -> tuple[int | None, str]:
+def drive(script: Path, example: Example, timeout_s: float = 60.0) -> tuple[int, str]:
     """Run the example on a terminal of its own, answer its prompts, return (status, output)."""
     pid, fd = pty.fork()
     if pid == 0:  # the example reads keys from its terminal with termios, so it needs one
         os.execv(sys.executable, [sys.executable, str(script)])
-    out, answered, spaced, deadline = b"", 0, False, time.monotonic() + timeout_s
-    space_due: float | None = None
-    status = None
+    out, answered, deadline = b"", 0, time.monotonic() + timeout_s
+    space_due: float | None = None  # when to press SPACE; inf once pressed
     while time.monotonic() < deadline:
         ready, _, _ = select.select([fd], [], [], 0.1)
         if ready:
@@ -91,12 +91,11 @@ def drive(script: Path, example: Example, timeout_s: float = 60.0) -> tuple[int 
             if not chunk:
                 break
             out += chunk
-        if example.space_after_s is not None and not spaced and space_due is None \
-                and b"Press SPACE" in out:
+        if example.space_after_s is not None and space_due is None and b"Press SPACE" in out:
             space_due = time.monotonic() + example.space_after_s
-        if space_due is not None and not spaced and time.monotonic() >= space_due:
+        if space_due is not None and time.monotonic() >= space_due:
             os.write(fd, SPACE)
-            spaced = True
+            space_due = math.inf
         while out.count(b"ress any key") > answered:
             answered += 1
             time.sleep(0.2)
@@ -104,8 +103,7 @@ def drive(script: Path, example: Example, timeout_s: float = 60.0) -> tuple[int 
     else:
         os.kill(pid, 9)
     _, code = os.waitpid(pid, 0)
-    status = os.waitstatus_to_exitcode(code)
-    return status, out.decode(errors="replace")
+    return os.waitstatus_to_exitcode(code), out.decode(errors="replace")
 
 
 def run(sdk: Path, example: Example, myoarm: str, work: Path) -> list[str]:

@@ -43,10 +43,7 @@ def sleep_until(deadline: float, spin_s: float = SPIN_S) -> None:
 def wait_readable(fd: int, until: float) -> bool:
     """Block until `fd` has bytes to read or time.monotonic() reaches `until`; True if
     readable. A reply wakes the select() the moment it arrives, so nothing needs polling."""
-    left = until - time.monotonic()
-    if left <= 0:
-        return bool(select.select([fd], [], [], 0)[0])
-    return bool(select.select([fd], [], [], left)[0])
+    return bool(select.select([fd], [], [], max(0.0, until - time.monotonic()))[0])
 
 
 class RunQueueClock:

@@ -8,7 +8,13 @@ import math
 import textwrap
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file, refuse_existing
+from myoarm.host.cli.common import (
+    PROG,
+    HelpFormatter,
+    check_output_file,
+    refuse_existing,
+    same_file,
+)
 from myoarm.host.muscles.fitting import DEFAULT_PASSIVE_MAX, DEFAULT_WINDOW
 
 AUTO_RESERVE = 2.0  # --strength auto: the weakest pose holds twice the worst static need
@@ -148,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     source = resolve("arm", args.arm)
     arm = load_arm(source)
     check_output_file(args.out)
-    if args.out.exists() and source.exists() and args.out.resolve() == source.resolve():
+    if same_file(args.out, source):
         raise InputError(f"--out {args.out}: that is the input arm file (not overwriting it)")
     refuse_existing(args.out, args.force)
     strengths = _strengths(arm, args)

@@ -8,7 +8,13 @@ import datetime as dt
 import textwrap
 from pathlib import Path
 
-from myoarm.host.cli.common import PROG, HelpFormatter, check_output_file, refuse_existing
+from myoarm.host.cli.common import (
+    PROG,
+    HelpFormatter,
+    check_output_file,
+    refuse_existing,
+    same_file,
+)
 
 DESCRIPTION = """\
 Fit the arm's inertial parameters and each servo's actuator figures to logged runs (`myoarm
@@ -83,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(args.out)
     inputs = [source, *args.logs]
     for path in inputs:
-        if args.out.exists() and path.exists() and args.out.resolve() == path.resolve():
+        if same_file(args.out, path):
             raise InputError(f"--out {args.out}: that is an input (not overwriting it)")
     refuse_existing(args.out, args.force)
     runs = [run_of_log(nominal, path) for path in args.logs]

@@ -11,13 +11,11 @@ import tempfile
 from pathlib import Path
 
 from myoarm.host.bus.bus import open_bus
+from myoarm.host.errors import UNWRITABLE_ERRNOS
 from myoarm.host.live.loop import Stopped
 from myoarm.host.recording.log import LogWriter
 from myoarm.sim.serve import EXIT_TRUTH_FILE
 
-# What a full disk, a read-only file system or a missing permission say (os.strerror): a write
-# failing with one of them is the file's fault, not the bus's.
-FILE_ERRNOS = (errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT)
 EMULATOR_EXIT_WAIT_S = 1.0  # a lost emulator pty: how long its child may take to exit
 
 class RunFileError(OSError):
@@ -77,11 +75,12 @@ class opened_bus:
         return self._cm.__exit__(*exc)
 
 
-_ERRNO_OF = {os.strerror(e): e for e in FILE_ERRNOS}
+# a write failing with one of these is the file's fault, not the bus's (os.strerror: the text)
+_ERRNO_OF = {os.strerror(e): e for e in UNWRITABLE_ERRNOS}
 
 
 def _file_reason(text: str) -> str | None:
-    """The file error a message reports (os.strerror of FILE_ERRNOS), if any."""
+    """The file error a message reports (os.strerror of UNWRITABLE_ERRNOS), if any."""
     return next((why for why in _ERRNO_OF if why in text), None)
 
 
