@@ -2,8 +2,14 @@
 
 import os
 
-import pytest
-from hypothesis import settings
+# Under pytest-xdist each worker has a core of its own: numba's parallel kernels with a thread per
+# core would put two threads per core, and OpenMP's spinning waiters take CPU from the other
+# worker. One thread each (children inherit it); test_cli's bench run uses every core.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 # numba compiles on first call (cached afterwards): wall-clock deadlines would only measure that.
 settings.register_profile("myoarm", deadline=None, max_examples=100)

@@ -6,6 +6,7 @@ repository points at files outside it."""
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import subprocess
 import tomllib
@@ -93,7 +94,10 @@ def _imports(module: str, path: Path) -> set[str]:
     return out
 
 
-GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+@functools.cache
+def graph() -> dict[str, set[str]]:
+    """Every module's imports, parsed once, when a test first asks (not at collection)."""
+    return {m: _imports(m, p) for m, p in MODULES.items()}
 
 
 def test_every_module_is_in_a_layer():
@@ -103,7 +107,7 @@ def test_every_module_is_in_a_layer():
 
 def test_layers_import_downward_only():
     wrong = []
-    for module, targets in GRAPH.items():
+    for module, targets in graph().items():
         here = _component(module)
         for target in targets:
             there = _component(target)
@@ -127,7 +131,7 @@ HOST_TO_SIM = {"host.cli.sim": {"sim.options", "sim.serve"},
 
 def test_the_host_imports_the_emulator_only_for_its_command():
     wrong = sorted(f"myoarm.{module} imports myoarm.{target}"
-                   for module, targets in GRAPH.items() if _component(module).startswith("host")
+                   for module, targets in graph().items() if _component(module).startswith("host")
                    for target in targets if _component(target) == "sim"
                    and target not in HOST_TO_SIM.get(module, set()))
     assert not wrong, "\n".join(wrong)
@@ -137,7 +141,7 @@ def test_the_emulator_neither_imports_nor_starts_the_command_line():
     # `python -m myoarm.sim` is the emulator's entry: a lower layer does not launch the top one
     wrong = sorted(f"myoarm.{module}" for module, path in MODULES.items()
                    if _component(module) == "sim" and (
-                       any(_component(t) == "host.cli" for t in GRAPH[module])
+                       any(_component(t) == "host.cli" for t in graph()[module])
                        or "myoarm.host.cli" in path.read_text(encoding="utf-8")))
     assert not wrong, wrong
 
@@ -153,7 +157,7 @@ def test_no_import_cycles():
         index[v] = low[v] = len(index)
         stack.append(v)
         on_stack.add(v)
-        for w in sorted(GRAPH[v]):
+        for w in sorted(graph()[v]):
             if w not in index:
                 visit(w)
                 low[v] = min(low[v], low[w])
@@ -171,7 +175,7 @@ def test_no_import_cycles():
             if len(scc) > 1 and not _only_package_reexports(scc):
                 cycles.append(sorted(scc))
 
-    for v in sorted(GRAPH):
+    for v in sorted(graph()):
         if v not in index:
             visit(v)
     assert not cycles, "import cycles: " + "; ".join(" ↔ ".join(c) for c in cycles)
@@ -183,7 +187,7 @@ def _only_package_reexports(scc: list[str]) -> bool:
         return False
     package = inits[0]
     return all(m == package or m.startswith(package + ".") for m in scc) and all(
-        package not in GRAPH[m] for m in scc if m != package)
+        package not in graph()[m] for m in scc if m != package)
 
 
 def test_nothing_imports_the_bare_folders():

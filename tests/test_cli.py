@@ -40,8 +40,11 @@ BENCH_KEYS = {
 }
 
 
-def myoarm(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+def myoarm(*args: str, cwd: Path, timeout: float = 300,
+           all_threads: bool = False) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, COLUMNS="100")
+    if all_threads:  # numba's parallel kernels on every core, as a user runs them (conftest)
+        env.pop("NUMBA_NUM_THREADS", None)
     return subprocess.run(
         [sys.executable, "-m", "myoarm.host.cli.main", *args],
         cwd=cwd,
@@ -189,7 +192,7 @@ def test_top_level_help_lists_commands(tmp_path):
 @pytest.mark.slow  # a whole run, fit or import end to end: `make test`, not the unit tier
 def test_bench_estimator_last_line_is_json(tmp_path):
     proc = myoarm("bench", "estimator", "--samples", "20000", "--stream-samples", "200",
-                  "--repeats", "1", cwd=tmp_path)
+                  "--repeats", "1", cwd=tmp_path, all_threads=True)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.strip().splitlines()
     assert len(lines) > 1  # a human summary comes first

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from myoarm.host.errors import InputError
 from myoarm.host.files.limits import MAX_GRID_SAMPLES
@@ -108,6 +107,8 @@ def smooth_offline(t_u, q_u, rate_hz: float, window_s: float | None = None):
         q_u = q_u[:, None]
     if np.asarray(t_u).shape[0] != q_u.shape[0]:
         raise InputError(f"t_u has {np.asarray(t_u).shape[0]} samples, q_u {q_u.shape[0]}")
+    from scipy.signal import savgol_filter  # here: scipy.signal costs ≈ 1 s to import
+
     win = window_length(rate, window_s)
     out = [np.full(q_u.shape, np.nan) for _ in range(3)]
     for j in range(q_u.shape[1]):
