@@ -41,7 +41,7 @@ from pathlib import Path
 import pytest
 from doc_examples import ROOT, Example, all_examples
 
-pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+pytestmark = pytest.mark.slow
 
 BIN = Path(sys.executable).parent
 EXAMPLES = all_examples()
@@ -206,7 +206,28 @@ def _run(example: Example, cwd: Path) -> None:
         _point_hardware_at_emulator(cwd)
 
 
-@pytest.mark.parametrize("session", SESSIONS)
+# commands that run on the wall clock: servos (the emulator), a window, or a timed bench
+WALL_CLOCK = ("live", "demo", "scan", "setup-servos", "view")
+
+
+def _on_the_wall_clock(command: str) -> bool:
+    if " [" in command:  # a usage line: checked, not run
+        return False
+    words = command.split()
+    return ("<run>" in command or "--view" in words or "xvfb-run" in words
+            or any(w in words[1:2] for w in WALL_CLOCK)
+            or words[1:3] in (["sim", "serve"], ["bench", "sim"], ["bench", "bus"],
+                              ["bench", "latency"]))
+
+
+def _session_param(session: str):
+    """A session with such a command is `realtime` (the serial tier); the others run beside
+    the unit tests."""
+    timed = any(_on_the_wall_clock(e.command) for e in EXAMPLES if e.session == session)
+    return pytest.param(session, marks=[pytest.mark.realtime] if timed else [])
+
+
+@pytest.mark.parametrize("session", [_session_param(s) for s in SESSIONS])
 def test_examples_run_as_shown(session, tmp_path):
     failures = []
     for example in (e for e in EXAMPLES if e.session == session):
