@@ -170,7 +170,7 @@ def test_shape_errors():
         inverse_dynamics(arm, env, np.zeros((4, 2)), np.zeros((5, 2)), np.zeros((4, 2)))
 
 
-@numba.njit
+@numba.njit(cache=True)  # compiled once, not in every run
 def _call_from_njit(lengths, coms, masses, inertias, gy, gz, payload, theta, thetad, thetadd):
     tau = np.empty(theta.shape[1])
     out = np.empty_like(theta)
