@@ -29,8 +29,8 @@ check: $(STAMP)
 # Everything (CI runs this): ruff and the whole suite, real-time and slow tests included.
 test: $(STAMP)
 	$(LINT)
-	$(BIN)/python -m pytest -n 2 -m "not realtime"
-	$(BIN)/python -m pytest -m realtime
+	$(BIN)/python -m pytest -n 2 -m "not realtime" --durations=15
+	$(BIN)/python -m pytest -m realtime --durations=15
 
 # LeRobot's own Koch follower code against the emulated Koch arm (tests/test_lerobot_koch.py),
 # in a venv of its own: the `lerobot` extra brings torch (several GB).
