@@ -15,6 +15,7 @@ DEFAULT_PEAK = 0.7  # --scale-to: room to 1 for tracking overshoot (docs/method.
 DEFAULT_MOTION = "servo-demo"
 DEFAULT_ENV = "B"
 RATE_HZ = 200.0  # --scale-to: the motion sampled as `myoarm live` plays it
+PATH_KINDS = ("auto", "polynomial", "spline")  # as host/muscles/path_fit.py's fit_any
 STRENGTH_ESTIMATOR = "static-opt"  # the coupled problem (§14, eq. S1): muscles cross two joints
 
 DESCRIPTION = """\
@@ -23,12 +24,16 @@ like it) and write it as an arm file: bodies (mass, centre of mass, full inertia
 position, range; named after their coordinates, so a .mot of the model replays on the arm), and
 each Thelen2003Muscle with its figures (F0, optimal fiber length, tendon slack length,
 pennation, maximum contraction velocity, activation bounds, the Thelen curve parameters) and its
-path fitted as a polynomial of the angles of the joints it crosses: the lowest degree whose
-largest error in length and in moment arm on a grid between the fitted points is within 1e-4 m,
-else the degree (up to 12) with the smallest error. Each fit's errors are printed and must be
-within --fit-tolerance, or the import is refused naming the muscle. A path that wraps round a
-surface has corners in its moment arm where the wrapping starts, which no polynomial follows
-exactly: narrow the range (--range) or accept the error (--fit-tolerance). OpenSim's y-up
+path fitted as a function of the angles of the joints it crosses (--path-kind): a polynomial,
+the lowest degree whose largest error in length and in moment arm on a grid between the fitted
+points is within 1e-4 m, else the degree (up to 12) with the smallest error; or a
+tensor-product cubic spline on a regular grid, its step halved along a joint until the largest
+errors between the fitted points are within 1e-4 m (up to 257, 65, 17 points per joint for
+one, two, three joints). A path that wraps round a surface has corners in its moment arm where
+the wrapping starts, which no polynomial follows but a fine enough spline does; where
+OpenSim's own length or moment arm jumps (its wrapping does at some poses) neither can. Each
+fit's errors are printed and must be within --fit-tolerance, or the import is refused naming
+the muscle: narrow the range (--range) or accept the error (--fit-tolerance). OpenSim's y-up
 ground becomes our z-up world: our (x, y, z) = OpenSim's (z, x, y). The model's gravity is
 reported, not written (an arm file has none: pass it as an environment, e.g. --env B).
 
@@ -133,6 +138,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     osim.add_argument("--fit-tolerance", metavar="M", type=_tolerance, default=TOLERANCE_M,
                       help="largest path-fit error accepted, in length and in moment arm, m "
                            f"(default: {TOLERANCE_M:g})")
+    osim.add_argument("--path-kind", choices=PATH_KINDS, default="auto",
+                      help="auto: a polynomial where it meets 1e-4 m in length and moment arm, "
+                           "else a spline; polynomial or spline: always that kind "
+                           "(default: auto)")
     osim.add_argument("--name", metavar="NAME",
                       help="the arm's name (default: the model's; with --scale-to, MODEL-on-ARM)")
     osim.add_argument("--scale-to", metavar="ARM", help="put the model's muscles on this "
@@ -155,6 +164,8 @@ def _command(args) -> str:
               for n, lo, hi in args.range]
     if args.fit_tolerance != TOLERANCE_M:
         parts.append(f"--fit-tolerance {args.fit_tolerance:g}")
+    if args.path_kind != "auto":
+        parts.append(f"--path-kind {args.path_kind}")
     if args.name:
         parts.append(f"--name {args.name}")
     if args.scale_to:
@@ -179,9 +190,11 @@ def checked_header(args: argparse.Namespace, osim, arm) -> list[str]:
     if unmet:
         m = max(unmet, key=lambda m: max(m.fit.length_error, m.fit.arm_error))
         narrow = "" if args.scale_to else "narrow them with --range, or "
-        raise ConfigError(args.model, f"forceset/{m.name}/path", f"a path a polynomial of "
-                          f"degree ≤ {m.fit.degree} fits within {args.fit_tolerance:g} m over the "
-                          f"joints' ranges ({narrow}accept more with --fit-tolerance)",
+        kind = (f"a polynomial of degree ≤ {m.fit.degree}" if m.fit.spline is None
+                else "a cubic spline of up to 257, 65, 17 points per joint")
+        raise ConfigError(args.model, f"forceset/{m.name}/path", f"a path {kind} fits within "
+                          f"{args.fit_tolerance:g} m over the joints' ranges ({narrow}"
+                          f"accept more with --fit-tolerance)",
                           f"{m.fit.length_error:.2e} m in length, "
                           f"{m.fit.arm_error:.2e} m in moment arm ({len(unmet)} muscles above)")
     digest = hashlib.sha256(args.model.read_bytes()).hexdigest()[:12]
@@ -215,7 +228,8 @@ def run(args: argparse.Namespace) -> int:
     if args.scale_to is not None:
         return run_scaled(args, osim)
     options = ImportOptions(min_activation=args.min_activation,
-                            ranges={n: (lo, hi) for n, lo, hi in args.range}, name=args.name)
+                            ranges={n: (lo, hi) for n, lo, hi in args.range}, name=args.name,
+                            path_kind=args.path_kind)
     with Progress(transient=True) as bar:
         task = bar.add_task("fitting paths", total=None)
 
@@ -262,7 +276,8 @@ def run_scaled(args: argparse.Namespace, osim) -> int:
     options = ImportOptions(min_activation=args.min_activation, link_lengths=lengths)
     geometry = read_osim(args.model, options, fit=False)
     options = ImportOptions(min_activation=args.min_activation, link_lengths=lengths,
-                            ranges=ranges_for(target, geometry, target.source))
+                            ranges=ranges_for(target, geometry, target.source),
+                            path_kind=args.path_kind)
     with Progress(transient=True) as bar:
         task = bar.add_task("fitting paths", total=None)
 

@@ -12,19 +12,22 @@ from typing import Any
 import numpy as np
 
 from myoarm.host.config.schema import (
+    FUNCTION_PATH_KEYS,
     POLYNOMIAL_MUSCLE_KEYS,
+    SPLINE_MUSCLE_KEYS,
     SURFACE_MUSCLE_KEYS,
     ArmSpec,
     JointSpec,
     LinkSpec,
 )
 from myoarm.host.errors import ConfigError
-from myoarm.host.model.arm import Muscle, PathPoint, PolynomialPath, inertia_matrix
-from myoarm.host.muscles.paths import MAX_EXPONENT, polynomial_arrays, polynomial_path
+from myoarm.host.model.arm import Muscle, PathPoint, PolynomialPath, SplinePath, inertia_matrix
+from myoarm.host.muscles.paths import function_path
 
 MIN_AXIS_NORM = 1e-9
 LENGTH_TOL = 1e-6  # m: length_m against the distance to the next joint
 MAX_TERMS = 256
+MAX_SPLINE_POINTS = 1 << 20  # path_values_m: a grid of at most this many points
 
 
 def vector3(file: Path, key: str, values: list[float] | None) -> tuple[float, float, float] | None:
@@ -103,11 +106,11 @@ def check_link_lengths(file: Path, spec: ArmSpec) -> None:
 
 def is_polynomial(spec: ArmSpec, k: int) -> bool:
     m = spec.muscles[k]
-    return any(getattr(m, key) is not None for key in POLYNOMIAL_MUSCLE_KEYS)
+    return any(getattr(m, key) is not None for key in FUNCTION_PATH_KEYS)
 
 
 def check_defaults(file: Path, spec: ArmSpec) -> None:
-    for key in POLYNOMIAL_MUSCLE_KEYS:
+    for key in FUNCTION_PATH_KEYS:
         if getattr(spec.muscle_defaults, key) is not None:
             raise ConfigError(file, f"muscle_defaults.{key}", "no path keys in "
                               "[muscle_defaults] (each muscle gives its own path)",
@@ -124,10 +127,19 @@ def polynomial_muscle(file: Path, spec: ArmSpec, k: int, value, base: dict[str, 
             raise ConfigError(file, f"{at}.{key}", "no surface-path key on a muscle with "
                               "path_coefficients_m (a function-based path)",
                               repr(getattr(m, key)))
-    for key in POLYNOMIAL_MUSCLE_KEYS:
+    spline = m.path_kind == "spline"
+    needed = SPLINE_MUSCLE_KEYS[:1] + SPLINE_MUSCLE_KEYS[2:] if spline else POLYNOMIAL_MUSCLE_KEYS
+    for key in needed:
         if getattr(m, key) is None:
-            raise ConfigError(file, f"{at}.{key}", "a value (a function-based path needs "
-                              f"{', '.join(POLYNOMIAL_MUSCLE_KEYS)})")
+            kind = 'path_kind = "spline"' if spline else "a polynomial path"
+            raise ConfigError(file, f"{at}.{key}", f"a value ({kind} needs "
+                              f"{', '.join(needed)})")
+    for key in FUNCTION_PATH_KEYS:
+        if key not in needed and key != "path_kind" and getattr(m, key) is not None:
+            kind = 'path_kind = "spline"' if spline else "a polynomial path (path_kind absent " \
+                'or "polynomial")'
+            raise ConfigError(file, f"{at}.{key}", f"no such key with {kind}",
+                              repr(getattr(m, key))[:60])
     if value("tendon_slack_length_m") is None:
         raise ConfigError(file, f"{at}.tendon_slack_length_m",
                           "a value (a function-based path has no rest length to derive it from)")
@@ -145,20 +157,7 @@ def polynomial_muscle(file: Path, spec: ArmSpec, k: int, value, base: dict[str, 
         crossed.append(idx)
     if not crossed:
         raise ConfigError(file, f"{at}.joints", "at least one joint", "[]")
-    terms = m.path_exponents
-    if not 1 <= len(terms) <= MAX_TERMS:
-        raise ConfigError(file, f"{at}.path_exponents", f"1 to {MAX_TERMS} terms",
-                          f"{len(terms)} terms")
-    if len(m.path_coefficients_m) != len(terms):
-        raise ConfigError(file, f"{at}.path_coefficients_m",
-                          f"{len(terms)} numbers, one per path_exponents term",
-                          f"{len(m.path_coefficients_m)} numbers")
-    for t, e in enumerate(terms):
-        if len(e) != len(crossed):
-            raise ConfigError(file, f"{at}.path_exponents[{t}]", f"{len(crossed)} exponents, "
-                              "one per crossed joint", repr(e))
-    path = PolynomialPath(tuple(tuple(int(v) for v in e) for e in terms),
-                          tuple(float(c) for c in m.path_coefficients_m))
+    path = _spline(file, at, m, len(crossed)) if spline else _polynomial(file, at, m, crossed)
     link_names = [li.name for li in spec.links]
     if len(m.path_points) < 2:
         raise ConfigError(file, f"{at}.path_points", "at least 2 points (origin, insertion)",
@@ -176,19 +175,53 @@ def polynomial_muscle(file: Path, spec: ArmSpec, k: int, value, base: dict[str, 
                   tendon_slack_length=value("tendon_slack_length_m"), **base)
 
 
-def _check_positive(file: Path, at: str, spec: ArmSpec, crossed: list[int],
-                    path: PolynomialPath) -> None:
+def _polynomial(file: Path, at: str, m, crossed: list[int]) -> PolynomialPath:
+    terms = m.path_exponents
+    if not 1 <= len(terms) <= MAX_TERMS:
+        raise ConfigError(file, f"{at}.path_exponents", f"1 to {MAX_TERMS} terms",
+                          f"{len(terms)} terms")
+    if len(m.path_coefficients_m) != len(terms):
+        raise ConfigError(file, f"{at}.path_coefficients_m",
+                          f"{len(terms)} numbers, one per path_exponents term",
+                          f"{len(m.path_coefficients_m)} numbers")
+    for t, e in enumerate(terms):
+        if len(e) != len(crossed):
+            raise ConfigError(file, f"{at}.path_exponents[{t}]", f"{len(crossed)} exponents, "
+                              "one per crossed joint", repr(e))
+    return PolynomialPath(tuple(tuple(int(v) for v in e) for e in terms),
+                          tuple(float(c) for c in m.path_coefficients_m))
+
+
+def _spline(file: Path, at: str, m, d: int) -> SplinePath:
+    """path_kind = "spline": the grid keys, one number per crossed joint, and its values."""
+    for key in ("path_grid_lower_rad", "path_grid_step_rad", "path_grid_shape"):
+        if len(getattr(m, key)) != d:
+            raise ConfigError(file, f"{at}.{key}", f"{d} numbers, one per crossed joint",
+                              f"{len(getattr(m, key))} numbers")
+    count = math.prod(m.path_grid_shape)
+    if count > MAX_SPLINE_POINTS:
+        raise ConfigError(file, f"{at}.path_grid_shape", f"at most {MAX_SPLINE_POINTS} points",
+                          f"{count} points")
+    if len(m.path_values_m) != count:
+        raise ConfigError(file, f"{at}.path_values_m", f"{count} numbers, one per grid point "
+                          f"of path_grid_shape {m.path_grid_shape}",
+                          f"{len(m.path_values_m)} numbers")
+    return SplinePath(tuple(float(v) for v in m.path_grid_lower_rad),
+                      tuple(float(v) for v in m.path_grid_step_rad),
+                      tuple(int(v) for v in m.path_grid_shape),
+                      tuple(float(v) for v in m.path_values_m))
+
+
+def _check_positive(file: Path, at: str, spec: ArmSpec, crossed: list[int], path) -> None:
     """l^MT > 0 at the corners and the middle of the crossed joints' ranges."""
     ranges = [(math.radians(spec.joints[j].min_deg), math.radians(spec.joints[j].max_deg))
               for j in crossed]
-    ex, co = polynomial_arrays(path)
-    powers = np.empty((len(crossed), MAX_EXPONENT + 1))
-    arms = np.empty(len(crossed))
     probes = [np.array(c) for c in itertools.product(*ranges)]
     probes.append(np.array([0.5 * (lo + hi) for lo, hi in ranges]))
-    for q in probes:
-        length = polynomial_path(ex, co, q, powers, arms)
+    lengths, _ = function_path(path, np.array(probes))
+    key = "path_values_m" if isinstance(path, SplinePath) else "path_coefficients_m"
+    for q, length in zip(probes, lengths, strict=True):
         if not length > 0.0:
             deg = ", ".join(f"{math.degrees(v):g}" for v in q)
-            raise ConfigError(file, f"{at}.path_coefficients_m", "a path length > 0 over the "
+            raise ConfigError(file, f"{at}.{key}", "a path length > 0 over the "
                               "crossed joints' ranges", f"{length:.6g} m at ({deg}) deg")

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from myoarm.host.config.osim_muscles import MUSCLE_CLASSES, muscle_figures, sample_path
+from myoarm.host.config.osim_muscles import MUSCLE_CLASSES, muscle_figures, path_sampler
 from myoarm.host.errors import ConfigError
-from myoarm.host.muscles.path_fit import PathFit, fit_path, grids
+from myoarm.host.muscles.path_fit import PathFit, fit_any
 
 R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # OpenSim ground → world
 OSIM_MIN_ACTIVATION = 0.01  # OpenSim 4.6: a Thelen2003Muscle's minimum_activation, min_control
@@ -38,6 +38,8 @@ class ImportOptions:
     name: str | None = None
     # m, per moving link: each body scaled uniformly (OpenSim's Model.scale) to this length
     link_lengths: tuple[float, ...] | None = None
+    # the paths: "polynomial", "spline", or "auto" (the polynomial where it meets 1e-4 m)
+    path_kind: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -338,8 +340,9 @@ def read_osim(path: Path, options: ImportOptions = ImportOptions(),
         muscle = model.getMuscles().get(i)
         if progress is not None:
             progress(muscle.getName(), i, count)
-        crossed, samples = sample_path(path, model, state, chain, muscle, joints, grids)
-        fit = fit_path(*samples)  # the lowest degree within TOLERANCE_M, else the best
+        crossed, sample = path_sampler(path, model, state, chain, muscle, joints)
+        fit = fit_any(sample, [joints[k].lower for k in crossed],
+                      [joints[k].upper for k in crossed], options.path_kind)
         _zero_pose(model, state, chain)  # the points in their link frames are read at q = 0
         points = []
         for frame, p in _path_points(path, osim, model, state, muscle):
@@ -347,7 +350,8 @@ def read_osim(path: Path, options: ImportOptions = ImportOptions(),
             at = R @ (p - (origins[k] if k >= 0 else np.zeros(3)))
             points.append((link_of[frame], _tuple(at)))
         muscles.append(ImportedMuscle(muscle.getName(), muscle.getConcreteClassName(),
-                                      crossed, fit, muscle_figures(osim, muscle), tuple(points)))
+                                      tuple(joints[k].name for k in crossed), fit,
+                                      muscle_figures(osim, muscle), tuple(points)))
     g = R @ _vec(model.getGravity())
     return ImportedArm(options.name or model.getName(), path, _tuple(g), tuple(joints),
                        (base, *links), _tuple(R @ (tip - origins[-1])), tip_from,

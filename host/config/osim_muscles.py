@@ -49,10 +49,10 @@ def _bodies(osim, muscle) -> set[str]:
     return names
 
 
-def sample_path(path: Path, model, state, chain, muscle, joints, grids):
-    """(crossed joint names, ((q, l, r) on the fit grid, (q, l, r) on the check grid)): the
-    joints between the path's most proximal and most distal body, each over its range (the
-    others at 0), lengths and moment arms as OpenSim computes them."""
+def path_sampler(path: Path, model, state, chain, muscle, joints):
+    """(crossed joint indices, sample): the joints between the path's most proximal and most
+    distal body, and sample(q (N, d)) → (lengths (N,), moment arms (N, d)) as OpenSim computes
+    them at those joints' angles (the others at 0)."""
     import opensim as osim  # only called once osim_import has found it
 
     order = ["ground"] + [j.getChildFrame().findBaseFrame().getName() for j in chain]
@@ -62,9 +62,8 @@ def sample_path(path: Path, model, state, chain, muscle, joints, grids):
         raise ConfigError(path, f"forceset/{muscle.getName()}", "a path across a joint",
                           f"a path on {order[at[0]]} alone")
     coords = [chain[k].get_coordinates(0) for k in crossed]
-    fit_q, check_q = grids([joints[k].lower for k in crossed], [joints[k].upper for k in crossed])
-    samples = []
-    for q in (fit_q, check_q):
+
+    def sample(q):
         lengths = np.empty(len(q))
         arms = np.empty((len(q), len(coords)))
         for n, values in enumerate(q):
@@ -74,5 +73,6 @@ def sample_path(path: Path, model, state, chain, muscle, joints, grids):
             lengths[n] = muscle.getLength(state)
             for k, c in enumerate(coords):
                 arms[n, k] = muscle.computeMomentArm(state, c)
-        samples.append((q, lengths, arms))
-    return tuple(joints[k].name for k in crossed), tuple(samples)
+        return lengths, arms
+
+    return crossed, sample

@@ -27,7 +27,7 @@ from myoarm.host.config.osim_import import BASE_LINK, ImportedArm, ImportedMuscl
 from myoarm.host.config.osim_writer import muscle_lines, toml_number, toml_numbers, toml_string
 from myoarm.host.errors import ConfigError
 from myoarm.host.model.arm import DEFAULT_STOP_MARGIN, Arm
-from myoarm.host.muscles.path_fit import design
+from myoarm.host.muscles.paths import function_path
 
 MIN_AXIS_X = math.cos(math.radians(25.0))  # a model joint's axis within 25° of +x
 CLEARANCE_M = 0.004  # drawn points this far outside the link's cylinder
@@ -119,9 +119,8 @@ def _side(m: ImportedMuscle, crossed) -> float:
     """−1 (drawn on −y) when the muscle's moment arm about its distal crossed joint at the
     middle of the ranges is positive (a flexor, §3), else +1."""
     mid = np.array([[0.5 * (j.lower + j.upper) for j in crossed]])
-    _, deriv = design(m.fit.exponents, mid)
-    arm = -float(deriv[-1, 0] @ np.array(m.fit.coefficients))
-    return -1.0 if arm > 0.0 else 1.0
+    _, arms = function_path(m.fit.path, mid)
+    return -1.0 if arms[0, -1] > 0.0 else 1.0
 
 
 def _outside(p: np.ndarray, radius: float, side: float) -> np.ndarray:

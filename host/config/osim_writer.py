@@ -1,7 +1,7 @@
 """The arm file of an imported OpenSim model (docs/formats.md "Arm in 3-D", "Importing an
 OpenSim model"): the chain with its axes, positions and inertia, the six-number tensors, the
-polynomial paths, the drawing points and the Thelen figures, under a header that says how, when
-and from what it was made and how well each path fits."""
+polynomial or spline paths, the drawing points and the Thelen figures, under a header that says
+how, when and from what it was made and how well each path fits."""
 
 from __future__ import annotations
 
@@ -29,20 +29,35 @@ def toml_string(s: str) -> str:
 
 
 def fit_lines(arm: ImportedArm) -> list[str]:
-    """One line per muscle: the joints it crosses, the degree and the largest errors."""
-    return [f"{m.name}: over {', '.join(m.crossed)}, degree {m.fit.degree}: length "
+    """One line per muscle: the joints it crosses, the fit (degree or grid), the largest
+    errors."""
+    return [f"{m.name}: over {', '.join(m.crossed)}, {m.fit.describe()}: length "
             f"{m.fit.length_error:.2e} m, moment arm {m.fit.arm_error:.2e} m"
             f"{'' if m.fit.met else ' (above ' + format(m.fit.tolerance, 'g') + ' m)'}"
             for m in arm.muscles]
 
 
+def path_lines(fit) -> list[str]:
+    """The path keys of a fit: a polynomial's terms, or a spline's grid and values (one line
+    per run along the last joint)."""
+    if fit.spline is None:
+        return ["path_exponents = [" + ", ".join("[" + ", ".join(str(e) for e in t) + "]"
+                                                 for t in fit.exponents) + "]",
+                f"path_coefficients_m = {toml_numbers(fit.coefficients)}"]
+    sp = fit.spline
+    run = sp.shape[-1]
+    rows = [", ".join(toml_number(v) for v in sp.values[i:i + run])
+            for i in range(0, len(sp.values), run)]
+    return ['path_kind = "spline"', f"path_grid_lower_rad = {toml_numbers(sp.lower)}",
+            f"path_grid_step_rad = {toml_numbers(sp.step)}",
+            "path_grid_shape = [" + ", ".join(str(n) for n in sp.shape) + "]",
+            "path_values_m = [", *(f"  {row}," for row in rows), "]"]
+
+
 def muscle_lines(m: ImportedMuscle) -> list[str]:
     out = ["[[muscles]]", f"name = {toml_string(m.name)}",
            "joints = [" + ", ".join(toml_string(j) for j in m.crossed) + "]",
-           "path_exponents = [" + ", ".join("[" + ", ".join(str(e) for e in t) + "]"
-                                            for t in m.fit.exponents) + "]",
-           f"path_coefficients_m = {toml_numbers(m.fit.coefficients)}",
-           "path_points = ["]
+           *path_lines(m.fit), "path_points = ["]
     out += [f"  {{ link = {toml_string(link)}, at_m = {toml_numbers(at)} }},"
             for link, at in m.points]
     out.append("]")

@@ -120,6 +120,12 @@ class MuscleKeys(Spec):
     path_exponents: list[list[Annotated[int, Field(ge=0, le=12)]]] | None = None
     path_coefficients_m: list[Num] | None = None
     path_points: list[PathPointSpec] | None = None
+    # or a spline path (path_kind = "spline", docs/method.md §20 eq. P3)
+    path_kind: Literal["polynomial", "spline"] | None = None
+    path_grid_lower_rad: list[Num] | None = None
+    path_grid_step_rad: list[Pos] | None = None
+    path_grid_shape: list[Annotated[int, Field(ge=4)]] | None = None
+    path_values_m: list[Num] | None = None
     # Thelen 2003 curves (docs/method.md §20): curves = "thelen2003" and its parameters
     curves: Literal["zajac", "thelen2003"] | None = None
     fmax_tendon_strain: Pos | None = None
@@ -189,12 +195,15 @@ class FourierMotionSpec(Spec):
 
 # Muscle keys that must end up with a value (from the muscle or from [muscle_defaults]).
 POLYNOMIAL_MUSCLE_KEYS = ("joints", "path_exponents", "path_coefficients_m", "path_points")
+SPLINE_MUSCLE_KEYS = ("joints", "path_kind", "path_grid_lower_rad", "path_grid_step_rad",
+                      "path_grid_shape", "path_values_m", "path_points")
+FUNCTION_PATH_KEYS = tuple(dict.fromkeys(POLYNOMIAL_MUSCLE_KEYS + SPLINE_MUSCLE_KEYS))
 SURFACE_MUSCLE_KEYS = ("joint", "rest_angle_deg", "origin", "insertion", "rest_length_m")
 THELEN_KEYS = ("fmax_tendon_strain", "fmax_muscle_strain", "kshape_active", "kshape_passive",
                "af", "flen", "fv_linear_extrap_threshold", "max_pennation_deg")
 CURVE_KEYS = ("curves", *THELEN_KEYS, "min_activation", "max_activation")
 REQUIRED_MUSCLE_KEYS = tuple(k for k in MuscleKeys.model_fields
-                             if k != "tendon_slack_length_m" and k not in POLYNOMIAL_MUSCLE_KEYS
+                             if k != "tendon_slack_length_m" and k not in FUNCTION_PATH_KEYS
                              and k not in CURVE_KEYS)
 
 # ---------------------------------------------------------------------------------------------

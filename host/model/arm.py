@@ -153,6 +153,19 @@ class PolynomialPath:
 
 
 @dataclass(frozen=True)
+class SplinePath:
+    """A function-based path (docs/formats.md "Arm in 3-D", docs/method.md §20 eq. P3): l^MT
+    is the tensor-product not-a-knot cubic spline through `values` on the regular grid
+    q_k = lower_k + i_k step_k, i_k = 0 … shape_k − 1, of the crossed joints (rad); beyond the
+    grid the edge cells' cubics go on. Moment arms r_k = −∂l^MT/∂q_k."""
+
+    lower: tuple[float, ...]  # rad, per crossed joint
+    step: tuple[float, ...]  # rad, > 0
+    shape: tuple[int, ...]  # grid points per crossed joint, ≥ 4
+    values: tuple[float, ...]  # m, l^MT at the grid points, C order (the last joint fastest)
+
+
+@dataclass(frozen=True)
 class PathPoint:
     """A point a muscle's drawn path passes (origin, via point, insertion), fixed to a link."""
 
@@ -196,7 +209,7 @@ class Muscle:
     rest_angle: float | None  # angle of the spanned joint at which rest_length holds, rad
     max_contraction_velocity: float  # v0^M, m/s
     tendon_slack_length: float  # l0^T, m
-    path: PolynomialPath | None = None
+    path: PolynomialPath | SplinePath | None = None
     crossed: tuple[int, ...] = ()  # indices in Arm.joints of the crossed joints, chain order
     points: tuple[PathPoint, ...] = ()  # drawing only (polynomial muscles)
     thelen: ThelenCurves | None = None  # curves = "thelen2003"; None: Zajac's (§5)

@@ -17,10 +17,21 @@ import numpy as np
 
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.errors import InputError
-from myoarm.host.model.arm import Arm, Environment
+from myoarm.host.model.arm import Arm, Environment, SplinePath
 from myoarm.host.muscles import kernel
-from myoarm.host.muscles.kernel_general import POLYNOMIAL, SURFACE, general_batch, general_stage
-from myoarm.host.muscles.paths import MAX_EXPONENT, path_geometry, polynomial_arrays
+from myoarm.host.muscles.kernel_general import (
+    POLYNOMIAL,
+    SPLINE,
+    SURFACE,
+    general_batch,
+    general_stage,
+)
+from myoarm.host.muscles.paths import (
+    MAX_EXPONENT,
+    path_geometry,
+    polynomial_arrays,
+    spline_arrays,
+)
 from myoarm.host.muscles.static_opt import METHOD_STATIC_OPT_COUPLED, METHOD_THESIS
 
 
@@ -59,7 +70,7 @@ class GeneralPacked:
     """The arrays kernel_general reads (one row per muscle unless said)."""
 
     mp: np.ndarray  # (m, N_PARAMS) as kernel.py's, path columns 0 for polynomial muscles
-    kind: np.ndarray  # SURFACE or POLYNOMIAL
+    kind: np.ndarray  # SURFACE, POLYNOMIAL or SPLINE
     mjoint: np.ndarray  # the one spanned joint (full index), −1 for a multi-joint muscle
     first: np.ndarray  # the first crossed joint (its moment arm goes to MuscleStates)
     ex: np.ndarray  # (terms, max d) exponents of every polynomial, stacked
@@ -67,6 +78,9 @@ class GeneralPacked:
     start: np.ndarray  # (m + 1,) muscle k's terms are start[k]:start[k + 1]
     pj: np.ndarray  # (m, n_joints) crossed joints, full indices
     pd: np.ndarray  # number of crossed joints
+    sg: np.ndarray  # (m, 3, n_joints) a spline's grid: lower, step (rad), points per joint
+    tb: np.ndarray  # the splines' Hermite tables (paths.spline_table), stacked
+    tstart: np.ndarray  # (m + 1,) muscle k's table is tb[tstart[k]:tstart[k + 1]]
     rows: np.ndarray  # the joints the coupled problem balances (those a muscle crosses)
     fixed_angles: np.ndarray
     moving: np.ndarray
@@ -81,19 +95,29 @@ def pack_general(arm: Arm) -> GeneralPacked:
     pj = np.zeros((m, nj), dtype=np.int64)
     pd = np.zeros(m, dtype=np.int64)
     start = np.zeros(m + 1, dtype=np.int64)
-    exs, cos = [], []
+    exs, cos, tables = [], [], []
+    sg = np.zeros((m, 3, nj))
+    tstart = np.zeros(m + 1, dtype=np.int64)
     for k, mus in enumerate(arm.muscles):
+        tstart[k + 1] = tstart[k]
         if mus.surface:
             side, r_o, d_o, r_i, h_i = path_geometry(arm, mus)
             mp[k, [kernel.SIDE, kernel.R_ORIGIN, kernel.D_ORIGIN, kernel.R_INSERTION,
                    kernel.H_INSERTION]] = side, r_o, d_o, r_i, h_i
             kind[k] = SURFACE
+        elif isinstance(mus.path, SplinePath):
+            kind[k] = SPLINE
+            lower, step, shape, table = spline_arrays(mus.path)
+            d = len(shape)
+            sg[k, 0, :d], sg[k, 1, :d], sg[k, 2, :d] = lower, step, shape
+            tables.append(table)
+            tstart[k + 1] = tstart[k] + table.size
         else:
             kind[k] = POLYNOMIAL
             e, c = polynomial_arrays(mus.path)
             exs.append(np.pad(e, ((0, 0), (0, nj - e.shape[1]))))
             cos.append(c)
-        start[k + 1] = start[k] + (0 if mus.surface else len(mus.path.coefficients))
+        start[k + 1] = start[k] + (len(mus.path.coefficients) if kind[k] == POLYNOMIAL else 0)
         if len(mus.crossed) == 1:
             mjoint[k] = mus.crossed[0]
         first[k] = mus.crossed[0]
@@ -108,7 +132,8 @@ def pack_general(arm: Arm) -> GeneralPacked:
     return GeneralPacked(
         mp=mp, kind=kind, mjoint=mjoint, first=first,
         ex=np.ascontiguousarray(np.vstack(exs) if exs else np.zeros((0, nj), dtype=np.int64)),
-        co=np.concatenate(cos) if cos else np.zeros(0), start=start, pj=pj, pd=pd,
+        co=np.concatenate(cos) if cos else np.zeros(0), start=start, pj=pj, pd=pd, sg=sg,
+        tb=np.concatenate(tables) if tables else np.zeros(0), tstart=tstart,
         rows=np.array(crossed, dtype=np.int64),
         fixed_angles=np.array([j.angle if j.fixed else 0.0 for j in arm.joints]),
         moving=np.array(arm.moving, dtype=np.int64),
@@ -132,9 +157,9 @@ def estimate_general(arm: Arm, env: Environment, t, q, qd, qdd, method: int, fv:
     p = pack_general(arm)
     tau = inverse_dynamics(arm, env, q, qd, qdd)
     _, out, flags, agonist = allocate(t.size, len(arm.muscles), arm.dof)
-    general_batch(p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd, p.rows,
-                  p.fixed_angles, p.moving, t, q, np.ascontiguousarray(tau), out, flags,
-                  agonist, code, fv)
+    general_batch(p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd, p.sg, p.tb,
+                  p.tstart, p.rows, p.fixed_angles, p.moving, t, q, np.ascontiguousarray(tau),
+                  out, flags, agonist, code, fv)
     kernel.batch_activation(p.mp, fv, t, out, flags, agonist, code)
     return tau, out, flags
 
@@ -166,8 +191,8 @@ class GeneralStream:
         self.theta[p.moving] = q
         self.tau_full[p.moving] = tau[0]
         general_stage(0, p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd,
-                      p.rows, self.theta, self.before, dt, self.tau_full, out, flags, agonist,
-                      self.code, self.fv, *self.scratch)
+                      p.sg, p.tb, p.tstart, p.rows, self.theta, self.before, dt, self.tau_full,
+                      out, flags, agonist, self.code, self.fv, *self.scratch)
         kernel.activation_stage(0, p.mp, self.fv, dt, self.lm_before, out, flags, agonist,
                                 self.code)
         self.before[p.moving] = q

@@ -2,7 +2,8 @@
 function-based paths, muscles that cross several joints, non-planar chains (docs/method.md §6,
 §14 "Coupled muscles").
 
-Per sample: every muscle's path (surface, eq. 1–2, or polynomial, eq. P1–P2) gives its length
+Per sample: every muscle's path (surface, eq. 1–2, polynomial, eq. P1–P2, or spline, eq.
+P3–P4) gives its length
 and its moment arm about every joint; step 1 (the passive states) as in kernel.py; then either
 the thesis's steps 2–5 joint by joint (kernel.joint_stage: every muscle spans one joint) or the
 coupled static optimisation (static_opt_coupled.py). Stage 2 is kernel.activation_stage. The
@@ -31,18 +32,27 @@ from myoarm.host.muscles.layout import (
     V0,
     W,
 )
-from myoarm.host.muscles.paths import MAX_EXPONENT, path_length_and_moment_arm, polynomial_path
+from myoarm.host.muscles.paths import (
+    MAX_EXPONENT,
+    path_length_and_moment_arm,
+    polynomial_path,
+    spline_path,
+)
 from myoarm.host.muscles.static_opt import METHOD_THESIS
 from myoarm.host.muscles.static_opt_coupled import coupled_share
 
 SURFACE = 0
 POLYNOMIAL = 1
+SPLINE = 2
 _CHUNK = 1024
 
 
 @njit(cache=True)
-def all_paths(mp, kind, mjoint, ex, co, start, pj, pd, theta, lengths, arms, qloc, powers, r):
-    """lengths (m,) and moment arms (m, n_joints) of every muscle at full joint angles theta."""
+def all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, lengths, arms,
+              qloc, powers, r):
+    """lengths (m,) and moment arms (m, n_joints) of every muscle at full joint angles theta;
+    sg (m, 3, n_joints): a spline's grid lower, step, shape; tb[tstart[k]:tstart[k + 1]] its
+    Hermite table (paths.spline_table)."""
     for k in range(mp.shape[0]):
         for j in range(arms.shape[1]):
             arms[k, j] = 0.0
@@ -57,18 +67,25 @@ def all_paths(mp, kind, mjoint, ex, co, start, pj, pd, theta, lengths, arms, qlo
             d = pd[k]
             for i in range(d):
                 qloc[i] = theta[pj[k, i]]
-            lengths[k] = polynomial_path(ex[start[k]:start[k + 1], :d], co[start[k]:start[k + 1]],
-                                         qloc[:d], powers, r)  # eq. P1, P2
+            if kind[k] == SPLINE:
+                lengths[k] = spline_path(sg[k, 0, :d], sg[k, 1, :d], sg[k, 2, :d],
+                                         tb[tstart[k]:tstart[k + 1]], qloc[:d], powers,
+                                         r)  # eq. P3, P4
+            else:
+                lengths[k] = polynomial_path(ex[start[k]:start[k + 1], :d],
+                                             co[start[k]:start[k + 1]], qloc[:d], powers,
+                                             r)  # eq. P1, P2
             for i in range(d):
                 arms[k, pj[k, i]] = r[i]
 
 
 @njit(cache=True)
-def general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, rows, theta, theta_before,
-                  dt, tau_full, out, flags, agonist, method, fv_model, lengths, arms, qloc,
-                  powers, r, pullers, lm_before, vel):
+def general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows, theta,
+                  theta_before, dt, tau_full, out, flags, agonist, method, fv_model, lengths,
+                  arms, qloc, powers, r, pullers, lm_before, vel):
     """Stage 1 of sample n (out[n], flags[n], agonist[n]); theta_before: the angles dt before."""
-    all_paths(mp, kind, mjoint, ex, co, start, pj, pd, theta, lengths, arms, qloc, powers, r)
+    all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, lengths, arms,
+              qloc, powers, r)
     for k in range(mp.shape[0]):
         passive_stage(n, k, mp, lengths[k], arms[k, first[k]], out, flags, agonist)
     if method == METHOD_THESIS:
@@ -79,20 +96,22 @@ def general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, rows, theta
     for k in range(mp.shape[0]):
         vel[k] = 0.0
     if dt > 0.0:
-        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, theta_before, lengths, arms, qloc,
-                  powers, r)
+        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta_before, lengths,
+                  arms, qloc, powers, r)
         for k in range(mp.shape[0]):
             p = mp[k]
             _, lm, _, _, outcome = passive_equilibrium(lengths[k], p[L0M], p[L0T], p[W])
             now = out[n, k, LM]
             if outcome == OK and not math.isnan(lm) and not math.isnan(now):
                 vel[k] = (now - lm) / dt / p[V0]
-        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, theta, lengths, arms, qloc, powers, r)
+        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, lengths, arms,
+              qloc, powers, r)
     coupled_share(n, mp, arms, rows, tau_full, out, flags, agonist, fv_model, vel)
 
 
 @njit(cache=True, parallel=True)
-def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, rows, fixed_angles, moving,
+def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+                  fixed_angles, moving,
                   t, q, tau, out, flags, agonist, method, fv_model):
     """Stage 1 over all samples; q, tau (N, dof): angles and (precomputed) torques."""
     n_samples = q.shape[0]
@@ -120,6 +139,7 @@ def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, rows, fixed_an
                     before[moving[j]] = q[n - 1, j]
             if n > 0:
                 dt = t[n] - t[n - 1]
-            general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, rows, theta,
+            general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+                          theta,
                           before, dt, tau_full, out, flags, agonist, method, fv_model, lengths,
                           arms, qloc, powers, r, pullers, lm_before, vel)

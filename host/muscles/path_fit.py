@@ -1,6 +1,7 @@
-"""A musculotendon path fitted as a polynomial of the joint angles it crosses (docs/method.md
-§20, "Import"): l^MT(q) = Σ_t c_t Π_k q_k^e_tk, moment arms r_k = −∂l^MT/∂q_k, as the arm file's
-function-based paths (formats.md, "Arm").
+"""A musculotendon path fitted as a function of the joint angles it crosses (docs/method.md
+§20, "Import"), as the arm file's function-based paths (formats.md, "Arm in 3-D"): a polynomial
+l^MT(q) = Σ_t c_t Π_k q_k^e_tk (eq. P1), or a tensor-product cubic spline on a regular grid
+(eq. P3, fit_spline); moment arms r_k = −∂l^MT/∂q_k.
 
 The coefficients are the least-squares fit of lengths and moment arms together (both in m) on a
 grid over the crossed joints' ranges, for all terms of total degree ≤ D; D grows until the
@@ -8,20 +9,29 @@ largest error on a second, interleaved grid is within the tolerance in both leng
 arm (or D reaches its limit: the degree with the smallest error is kept, unmet).
 Least squares, not the smallest largest error: at a corner in a moment arm (where a path
 starts to wrap round a surface) least squares keeps the error near the corner, minimax spreads
-it over the range. numpy only: the samples come from wherever the path is known (the
-importer: OpenSim).
+it over the range. No polynomial follows such a corner; a spline's error there shrinks with its
+grid step, so fit_spline halves the step along each joint until the check grid (the cells'
+centres) is within the tolerance. numpy only: the samples come from wherever the path is known
+(the importer: OpenSim).
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from myoarm.host.model.arm import PolynomialPath, SplinePath
+from myoarm.host.muscles.paths import function_path
+
 MAX_DEGREE = 12  # the arm file's limit on an exponent
 FIT_POINTS = {1: 161, 2: 33, 3: 11}  # grid points per crossed joint for the fit
 TOLERANCE_M = 1e-4  # in length and in moment arm
+SPLINE_START = 8  # grid intervals per crossed joint of the first spline tried
+SPLINE_MAX_POINTS = {1: 257, 2: 65, 3: 17}  # per crossed joint; beyond: the finest kept
+POLYNOMIAL, SPLINE = "polynomial", "spline"
 
 
 @dataclass(frozen=True)
@@ -33,6 +43,22 @@ class PathFit:
     arm_error: float  # m: the largest |r − fit| on the check grid, any crossed joint
     tolerance: float  # m
     met: bool  # both errors within the tolerance
+    kind: str = POLYNOMIAL  # or SPLINE: then exponents, coefficients are empty, degree 3
+    spline: SplinePath | None = None
+
+    @property
+    def path(self) -> PolynomialPath | SplinePath:
+        """The fitted path as the arm model holds it."""
+        if self.spline is not None:
+            return self.spline
+        return PolynomialPath(self.exponents, self.coefficients)
+
+    def describe(self) -> str:
+        """'degree 7' or 'cubic spline on 65 × 33 points (1.72°, 4.06° apart)'."""
+        if self.spline is None:
+            return f"degree {self.degree}"
+        return (f"cubic spline on {' × '.join(str(n) for n in self.spline.shape)} points ("
+                + ", ".join(f"{np.degrees(h):.3g}°" for h in self.spline.step) + " apart)")
 
 
 def exponents(d: int, degree: int) -> tuple[tuple[int, ...], ...]:
@@ -106,3 +132,92 @@ def _result(terms, c, check, degree: int, tolerance: float) -> PathFit:
     err_l, err_r = _errors(terms, c, *check)
     return PathFit(terms, tuple(float(x) for x in c), degree, err_l, err_r, tolerance,
                    max(err_l, err_r) <= tolerance)
+
+
+Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]  # q (N, d) → l (N,), r (N, d)
+
+
+def _along(mats, a: np.ndarray) -> np.ndarray:
+    """`a` with mats[k] applied along its axis k."""
+    for k, m in enumerate(mats):
+        a = np.moveaxis(np.tensordot(m, a, axes=(1, k)), 0, k)
+    return a
+
+
+def _spline_values(axes, fit_axes, lengths, arms, weight: float) -> np.ndarray:
+    """The grid values v of the spline (nodes `axes`) minimising Σ (l − L)² + weight Σ_k
+    (r_k − R_k)² over the fit samples (the grid `fit_axes`; lengths, arms[..., k] on it). The
+    normal matrix is G ⊗ … ⊗ G + weight Σ_k (… ⊗ G'_k ⊗ …) with G_k = B_kᵀB_k, G'_k the same of
+    the derivative: G_k's and G'_k's joint eigenvectors X_k make it diagonal, 1 + weight Σ_k λ_k
+    (docs/method.md §20)."""
+    from scipy.interpolate import CubicSpline
+    from scipy.linalg import eigh
+
+    basis, slope, xs, lam = [], [], [], []
+    for x, s in zip(axes, fit_axes, strict=True):
+        unit = CubicSpline(x, np.eye(len(x)), bc_type="not-a-knot")
+        b, b1 = unit(s), unit(s, 1)
+        w, vec = eigh(b1.T @ b1, b.T @ b)
+        basis.append(b.T)
+        slope.append(b1.T)
+        xs.append(vec)
+        lam.append(w)
+    rhs = _along(basis, lengths)
+    for k in range(len(axes)):
+        rhs = rhs - weight * _along([slope[j] if j == k else basis[j]
+                                     for j in range(len(axes))], arms[..., k])
+    denom = 1.0 + weight * sum(np.meshgrid(*lam, indexing="ij"))
+    return _along(xs, _along([x.T for x in xs], rhs) / denom)
+
+
+def fit_spline(sample: Sampler, lower, upper, *, tolerance: float = TOLERANCE_M,
+               max_points: int | None = None, weight: float = 1.0) -> PathFit:
+    """The tensor-product not-a-knot cubic spline on a regular grid over [lower, upper]
+    (eq. P3; its moment arms are its own derivative, eq. P4) fitted by least squares to the
+    lengths and moment arms sampled at its points and half-way between them (`weight` on the
+    moment arms); checked half-way between those samples. From SPLINE_START intervals per
+    joint the step is halved along every joint whose moment arm misses the tolerance (along
+    all when only the length misses) until both are met or the grid would pass max_points per
+    joint: then the finest is kept, unmet. A path whose length or moment arm jumps (OpenSim's
+    wrapping does, at some poses) keeps an error near the jump that no grid removes; away from
+    it the finest grid is the closest."""
+    d = len(lower)
+    top = max_points or SPLINE_MAX_POINTS.get(d, 17)
+    intervals = [SPLINE_START] * d
+    while True:
+        axes = [np.linspace(lo, hi, n + 1) for lo, hi, n in zip(lower, upper, intervals,
+                                                                 strict=True)]
+        fit_axes = [np.linspace(a[0], a[-1], 2 * len(a) - 1) for a in axes]
+        check_axes = [0.5 * (a[1:] + a[:-1]) for a in fit_axes]
+        shape = tuple(len(a) for a in fit_axes)
+        lengths, arms = sample(np.array(list(itertools.product(*fit_axes))))
+        values = _spline_values(axes, fit_axes, lengths.reshape(shape),
+                                arms.reshape(shape + (d,)), weight)
+        spline = SplinePath(tuple(float(a[0]) for a in axes),
+                            tuple(float(a[1] - a[0]) for a in axes),
+                            tuple(len(a) for a in axes), tuple(float(v) for v in values.ravel()))
+        check = np.array(list(itertools.product(*check_axes)))
+        want_l, want_r = sample(check)
+        got_l, got_r = function_path(spline, check)
+        err_l = float(np.abs(got_l - want_l).max())
+        err_k = np.abs(got_r - want_r).max(axis=0)
+        err_r = float(err_k.max())
+        fit = PathFit((), (), 3, err_l, err_r, tolerance, max(err_l, err_r) <= tolerance,
+                      SPLINE, spline)
+        finer = [k for k in range(d) if err_k[k] > tolerance] or list(range(d))
+        if fit.met or any(2 * intervals[k] + 1 > top for k in finer):
+            return fit
+        for k in finer:
+            intervals[k] *= 2
+
+
+def fit_any(sample: Sampler, lower, upper, kind: str = "auto", *,
+            tolerance: float = TOLERANCE_M) -> PathFit:
+    """`kind` polynomial (fit_path on its grids), spline (fit_spline), or auto: the polynomial
+    where it meets `tolerance`, else the spline."""
+    if kind != SPLINE:
+        fit_q, check_q = grids(lower, upper)
+        poly = fit_path((fit_q, *sample(fit_q)), (check_q, *sample(check_q)))
+        if kind == POLYNOMIAL or max(poly.length_error, poly.arm_error) <= tolerance:
+            return poly
+    return fit_spline(sample, lower, upper, tolerance=tolerance)

@@ -16,6 +16,10 @@ OpenSim: the counterpart of `myoarm import osim` (docs/formats.md "OpenSim model
   order, the first coordinate's exponent varying slowest (e = (0,0), (0,1), …, (0,n), (1,0), …),
   so each of our terms goes to its slot and the rest are 0. OpenSim takes the moment arms as
   −∂l/∂q of that function, ours (eq. P2).
+- A spline muscle (path_kind = "spline", eq. P3): OpenSim 4.6 has no multivariate spline
+  Function, so its length is exported as the polynomial path_fit.fit_path fits to the spline
+  over the crossed joints' ranges (the importer's grids, degree ≤ 12); one line on stderr per
+  such muscle gives that polynomial's largest errors against the spline.
 - A surface muscle keeps the planar path (attachment points and wrap cylinder, export.py) and is
   exported only where the arm's geometry is the planar one (every axis +x, joints and tip at
   their default positions): elsewhere the path of eq. 1 is not a 3-D path OpenSim can draw.
@@ -26,6 +30,7 @@ OpenSim: the counterpart of `myoarm import osim` (docs/formats.md "OpenSim model
 from __future__ import annotations
 
 import math
+import sys
 from math import comb
 from xml.etree import ElementTree as ET
 
@@ -34,7 +39,9 @@ import numpy as np
 # the importer's rotation (OpenSim ground → ours) and OpenSim 4.6's lowest minimum_activation
 from myoarm.host.config.osim_import import OSIM_MIN_ACTIVATION, R
 from myoarm.host.errors import InputError
-from myoarm.host.model.arm import Arm, Environment, Muscle
+from myoarm.host.model.arm import Arm, Environment, Muscle, PolynomialPath, SplinePath
+from myoarm.host.muscles.path_fit import fit_path, grids
+from myoarm.host.muscles.paths import function_path
 from myoarm.host.opensim.xml_tree import coordinate
 from myoarm.host.opensim.xml_tree import sub as _sub
 
@@ -85,10 +92,36 @@ def term_index(exponents: tuple[int, ...], order: int) -> int:
     return index
 
 
-def polynomial_coefficients(arm: Arm, m: Muscle) -> tuple[int, list[float]]:
-    """(order, OpenSim's coefficient list) of a polynomial muscle's length (eq. P1)."""
+def spline_as_polynomial(arm: Arm, m: Muscle) -> tuple[PolynomialPath, float, float]:
+    """(polynomial, its largest length and moment-arm errors, m) fitted to a spline muscle's
+    path over its crossed joints' ranges, as the importer fits OpenSim's (path_fit.fit_path)."""
+    lower = [arm.joints[j].lower for j in m.crossed]
+    upper = [arm.joints[j].upper for j in m.crossed]
+    fit_q, check_q = grids(lower, upper)
+    fit = fit_path(*((q, *function_path(m.path, q)) for q in (fit_q, check_q)))
+    return fit.path, fit.length_error, fit.arm_error
+
+
+def exported_path(arm: Arm, m: Muscle) -> PolynomialPath:
+    """The polynomial OpenSim gets for a function-based muscle: its own, or for a spline the
+    fitted one (said in one line on stderr)."""
+    if not isinstance(m.path, SplinePath):
+        return m.path
+    path, err_l, err_r = spline_as_polynomial(arm, m)
+    degree = max(sum(e) for e in path.exponents)
+    print(f"{arm.source or arm.name}: muscle {m.name}: its spline path goes to OpenSim 4.6 (no "
+          f"multivariate spline Function) as a polynomial of degree {degree}: length within "
+          f"{err_l:.2e} m, moment arm within {err_r:.2e} m of the spline", file=sys.stderr)
+    return path
+
+
+def polynomial_coefficients(arm: Arm, m: Muscle,
+                            path: PolynomialPath | None = None) -> tuple[int, list[float]]:
+    """(order, OpenSim's coefficient list) of a polynomial muscle's length (eq. P1); `path`
+    instead of the muscle's own (a spline's exported_path)."""
+    path = path or m.path
     d = len(m.crossed)
-    order = max(sum(e) for e in m.path.exponents)
+    order = max(sum(e) for e in path.exponents)
     size = comb(order + d, d)
     if size > MAX_TERMS:
         raise InputError(f"{arm.source or arm.name}: muscle {m.name}: its path polynomial of "
@@ -96,7 +129,7 @@ def polynomial_coefficients(arm: Arm, m: Muscle) -> tuple[int, list[float]]:
                          f"MultivariatePolynomialFunction (every term up to the order), more "
                          f"than the {MAX_TERMS} the export writes")
     coefficients = [0.0] * size
-    for e, c in zip(m.path.exponents, m.path.coefficients, strict=True):
+    for e, c in zip(path.exponents, path.coefficients, strict=True):
         coefficients[term_index(tuple(e), order)] += c  # terms given twice add up
     return order, coefficients
 
@@ -211,8 +244,9 @@ def wrap_cylinder(objects: ET.Element, arm: Arm, m: Muscle, length_factor: float
 
 
 def polynomial_path(el: ET.Element, arm: Arm, m: Muscle) -> None:
-    """A FunctionBasedPath whose length is the muscle's polynomial (eq. P1)."""
-    order, coefficients = polynomial_coefficients(arm, m)
+    """A FunctionBasedPath whose length is the muscle's polynomial (eq. P1), or a spline's
+    (eq. P3) fitted polynomial (exported_path)."""
+    order, coefficients = polynomial_coefficients(arm, m, exported_path(arm, m))
     path = _sub(el, "FunctionBasedPath", name="path")
     names = [arm.joints[j].name for j in m.crossed]
     _sub(path, "coordinate_paths", " ".join(f"/jointset/{n}/{n}" for n in names))
