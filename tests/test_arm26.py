@@ -25,10 +25,12 @@ SHIPPED = resources.files("myoarm.configs.arm") / "arm26.toml"
 IMPORT_ARGS = ["--min-activation", "0.01", "--range", "r_shoulder_elev=-60:50",
                "--fit-tolerance", "2e-3"]
 # The fits' largest moment-arm errors on the importer's check grid (the shipped file's header):
-# a single polynomial cannot follow the corners where a path starts to wrap round a surface
-# (docs/method.md §20), so only BICshort meets 1e-4 m.
-FIT_ARM_ERROR = {"TRIlong": 3.37e-4, "TRIlat": 3.29e-4, "TRImed": 3.29e-4, "BIClong": 7.45e-4,
-                 "BICshort": 9.16e-5, "BRA": 5.18e-4}
+# a polynomial cannot follow the corners where a path starts to wrap round a surface, a spline
+# can (TRIlat, TRImed, BRA); no continuous path follows OpenSim's own jumps in TRIlong's and
+# BIClong's length and moment arm at one shoulder angle (docs/method.md §20).
+FIT_ARM_ERROR = {"TRIlong": 3.37e-4, "TRIlat": 2.93e-5, "TRImed": 2.93e-5, "BIClong": 7.45e-4,
+                 "BICshort": 9.16e-5, "BRA": 9.85e-5}
+WITHIN_TARGET = ("TRIlat", "TRImed", "BICshort", "BRA")  # 1e-4 m in both, on any grid
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +88,7 @@ def test_moment_arms_equal_opensims_over_a_grid(opensim_arm26):
     err = dict(zip(arm.muscle_names, np.abs(ours - theirs).max(axis=(0, 2)), strict=True))
     for name, bound in FIT_ARM_ERROR.items():  # this grid is not the fit's: a little above
         assert err[name] <= max(1e-4, 1.1 * bound), (name, err[name])
-    assert err["BICshort"] <= 1e-4
+    assert all(err[name] <= 1e-4 for name in WITHIN_TARGET), err
 
 
 def test_drawn_path_points_and_joints_are_opensims_at_any_pose(opensim_arm26):

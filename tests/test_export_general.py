@@ -1,6 +1,7 @@
 """`myoarm export osim` for general arms (docs/formats.md "Arm in 3-D", "OpenSim model"): the
 exported arm26 and arm26-servo load in OpenSim without a warning, and OpenSim's muscle lengths,
-moment arms and inverse dynamics equal ours; what OpenSim cannot hold is refused in one line.
+moment arms and inverse dynamics equal ours (a spline muscle's: those of the polynomial the
+export fits to it, said on stderr); what OpenSim cannot hold is refused in one line.
 
 OpenSim 4.6 ships wheels for CPython 3.11 on Linux x86_64 only; elsewhere these tests skip with
 that reason, here (and in CI) they must run.
@@ -21,10 +22,14 @@ from myoarm.host.cli.main import main
 from myoarm.host.config import load_arm, load_environment
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.errors import InputError
-from myoarm.host.model.arm import PolynomialPath
+from myoarm.host.model.arm import PolynomialPath, SplinePath
 from myoarm.host.muscles.paths import muscle_lengths_and_arms
 from myoarm.host.opensim.export import write_osim
-from myoarm.host.opensim.export_general import polynomial_coefficients, term_index
+from myoarm.host.opensim.export_general import (
+    polynomial_coefficients,
+    spline_as_polynomial,
+    term_index,
+)
 
 WHEELS = sys.platform.startswith("linux") and platform.machine() == "x86_64" \
     and sys.version_info[:2] == (3, 11)
@@ -128,13 +133,35 @@ def test_lengths_and_moment_arms_equal_ours(exported, arm_name):
     assert worst < 1e-9
 
 
+def _as_exported(arm):
+    """The arm with each spline muscle's path the polynomial the export fits to it."""
+    return dataclasses.replace(arm, muscles=tuple(
+        dataclasses.replace(m, path=spline_as_polynomial(arm, m)[0])
+        if isinstance(m.path, SplinePath) else m for m in arm.muscles))
+
+
+def test_a_spline_muscle_goes_as_its_fitted_polynomial(tmp_path, capsys):
+    arm = load_arm("arm26")
+    splines = [m for m in arm.muscles if isinstance(m.path, SplinePath)]
+    assert splines  # the shipped arm26 has spline paths (--path-kind auto)
+    write_osim(tmp_path / "a.osim", arm, load_environment("B"))
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == len(splines)
+    for m, line in zip(splines, lines, strict=True):
+        assert f"muscle {m.name}: its spline path goes to OpenSim 4.6" in line, line
+        _, err_l, err_r = spline_as_polynomial(arm, m)
+        assert f"length within {err_l:.2e} m, moment arm within {err_r:.2e} m" in line, line
+        assert max(err_l, err_r) < 2e-3  # the polynomial follows the spline as it did OpenSim
+
+
 def _worst_path_error(arm, path, own_joint_only: bool = False) -> float:
     """Largest |OpenSim's − our| muscle length and moment arm (m) over _poses: about every
-    moving joint (0 where a muscle does not cross), or a surface muscle's own joint only."""
+    moving joint (0 where a muscle does not cross), or a surface muscle's own joint only; a
+    spline muscle's ours is the polynomial exported for it."""
     model, state = _model(path)
     coords = model.getCoordinateSet()
     q = _poses(arm)
-    lengths, arms = muscle_lengths_and_arms(arm, q)
+    lengths, arms = muscle_lengths_and_arms(_as_exported(arm), q)
     worst = 0.0
     for n in range(q.shape[0]):
         _set(model, state, arm, q[n])
@@ -299,7 +326,7 @@ def test_polynomial_muscles_with_zajacs_curves_are_millard_muscles(tmp_path):
     path = write_osim(tmp_path / "zajac.osim", arm, load_environment("B"))
     model, state = _model(path)
     q = _poses(arm, 3)
-    lengths, _ = muscle_lengths_and_arms(arm, q)
+    lengths, _ = muscle_lengths_and_arms(_as_exported(arm), q)
     for n in range(q.shape[0]):
         _set(model, state, arm, q[n])
         model.realizePosition(state)

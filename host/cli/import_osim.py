@@ -140,8 +140,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                            f"(default: {TOLERANCE_M:g})")
     osim.add_argument("--path-kind", choices=PATH_KINDS, default="auto",
                       help="auto: a polynomial where it meets 1e-4 m in length and moment arm, "
-                           "else a spline; polynomial or spline: always that kind "
-                           "(default: auto)")
+                           "else a spline where it does, else the one with the smaller largest "
+                           "error; polynomial or spline: always that kind (default: auto)")
     osim.add_argument("--name", metavar="NAME",
                       help="the arm's name (default: the model's; with --scale-to, MODEL-on-ARM)")
     osim.add_argument("--scale-to", metavar="ARM", help="put the model's muscles on this "

@@ -214,10 +214,14 @@ def fit_spline(sample: Sampler, lower, upper, *, tolerance: float = TOLERANCE_M,
 def fit_any(sample: Sampler, lower, upper, kind: str = "auto", *,
             tolerance: float = TOLERANCE_M) -> PathFit:
     """`kind` polynomial (fit_path on its grids), spline (fit_spline), or auto: the polynomial
-    where it meets `tolerance`, else the spline."""
+    where it meets `tolerance`, else the spline where it does, else the one whose larger error
+    is the smaller (a path that jumps, as OpenSim's does at some poses, defeats both)."""
     if kind != SPLINE:
         fit_q, check_q = grids(lower, upper)
         poly = fit_path((fit_q, *sample(fit_q)), (check_q, *sample(check_q)))
-        if kind == POLYNOMIAL or max(poly.length_error, poly.arm_error) <= tolerance:
+        if kind == POLYNOMIAL or _worst(poly) <= tolerance:
             return poly
-    return fit_spline(sample, lower, upper, tolerance=tolerance)
+    spline = fit_spline(sample, lower, upper, tolerance=tolerance)
+    if kind == SPLINE or _worst(spline) <= tolerance or _worst(spline) < _worst(poly):
+        return spline
+    return poly
