@@ -29,7 +29,7 @@ IMPORT_ARGS = ["--min-activation", "0.01", "--range", "r_shoulder_elev=-60:50",
 # can (TRIlat, TRImed, BRA); no continuous path follows OpenSim's own jumps in TRIlong's and
 # BIClong's length and moment arm at one shoulder angle (docs/method.md §20).
 FIT_ARM_ERROR = {"TRIlong": 3.37e-4, "TRIlat": 2.93e-5, "TRImed": 2.93e-5, "BIClong": 7.45e-4,
-                 "BICshort": 9.16e-5, "BRA": 9.85e-5}
+                 "BICshort": 9.16e-5, "BRA": 4.65e-5}
 WITHIN_TARGET = ("TRIlat", "TRImed", "BICshort", "BRA")  # 1e-4 m in both, on any grid
 
 

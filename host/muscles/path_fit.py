@@ -31,6 +31,9 @@ FIT_POINTS = {1: 161, 2: 33, 3: 11}  # grid points per crossed joint for the fit
 TOLERANCE_M = 1e-4  # in length and in moment arm
 SPLINE_START = 8  # grid intervals per crossed joint of the first spline tried
 SPLINE_MAX_POINTS = {1: 257, 2: 65, 3: 17}  # per crossed joint; beyond: the finest kept
+# the check samples a spline's error at two points per cell and joint; its largest error lies
+# between them (arm26's BRA: 9.9e-5 m there, 1.3e-4 m on another grid): refine to this share
+SPLINE_MARGIN = 0.5
 POLYNOMIAL, SPLINE = "polynomial", "spline"
 
 
@@ -176,11 +179,11 @@ def fit_spline(sample: Sampler, lower, upper, *, tolerance: float = TOLERANCE_M,
     (eq. P3; its moment arms are its own derivative, eq. P4) fitted by least squares to the
     lengths and moment arms sampled at its points and half-way between them (`weight` on the
     moment arms); checked half-way between those samples. From SPLINE_START intervals per
-    joint the step is halved along every joint whose moment arm misses the tolerance (along
-    all when only the length misses) until both are met or the grid would pass max_points per
-    joint: then the finest is kept, unmet. A path whose length or moment arm jumps (OpenSim's
-    wrapping does, at some poses) keeps an error near the jump that no grid removes; away from
-    it the finest grid is the closest."""
+    joint the step is halved along every joint whose moment arm misses SPLINE_MARGIN × the
+    tolerance (along all when only the length misses) until both are within it or the grid
+    would pass max_points per joint: then the finest is kept (met when within the tolerance).
+    A path whose length or moment arm jumps (OpenSim's wrapping does, at some poses) keeps an
+    error near the jump that no grid removes; away from it the finest grid is the closest."""
     d = len(lower)
     top = max_points or SPLINE_MAX_POINTS.get(d, 17)
     intervals = [SPLINE_START] * d
@@ -204,8 +207,9 @@ def fit_spline(sample: Sampler, lower, upper, *, tolerance: float = TOLERANCE_M,
         err_r = float(err_k.max())
         fit = PathFit((), (), 3, err_l, err_r, tolerance, max(err_l, err_r) <= tolerance,
                       SPLINE, spline)
-        finer = [k for k in range(d) if err_k[k] > tolerance] or list(range(d))
-        if fit.met or any(2 * intervals[k] + 1 > top for k in finer):
+        aim = SPLINE_MARGIN * tolerance
+        finer = [k for k in range(d) if err_k[k] > aim] or list(range(d))
+        if max(err_l, err_r) <= aim or any(2 * intervals[k] + 1 > top for k in finer):
             return fit
         for k in finer:
             intervals[k] *= 2
