@@ -170,8 +170,8 @@ def test_our_problem_on_opensims_geometry_is_opensims(replayed, opensim_arm26):
 
 def test_activations_near_opensims_static_optimisation(replayed, opensim_arm26):
     """The replay end to end, our fitted paths included: within 2e-3 (OpenSim's own
-    tolerance) but for the paths' fit error near the wrap corners; 2.5e-3 is what it allows
-    (2.09e-3 seen, in TRIlat at the elbow's wrap corner, moment arm off by 3e-4 m)."""
+    tolerance); 1.3e-3 seen (BIClong), TRIlat 1.1e-3 since its spline follows the elbow's wrap
+    corner (2.09e-3 with its degree-12 polynomial, moment arm off by 3e-4 m)."""
     model, state = opensim_arm26
     q, qd, tau = (_columns(replayed, p) for p in ("q", "qd", "tau"))
     ours = np.stack([replayed[f"a_{m}"] for m in MUSCLES], axis=1)
@@ -180,7 +180,6 @@ def test_activations_near_opensims_static_optimisation(replayed, opensim_arm26):
         _set(model, state, q[n], qd[n])
         theirs[n] = _opensim_so(model, state, tau[n])
     err = dict(zip(MUSCLES, np.abs(ours - theirs).max(axis=0), strict=True))
-    assert max(err.values()) <= 2.5e-3, err
-    assert err["BRA"] <= 2e-3 and err["BICshort"] <= 2e-3 and err["TRIlong"] <= 2e-3
+    assert max(err.values()) <= 2e-3, err
     assert ours.max() > 0.1  # the motion does load the arm
     assert np.all(replayed["flags_BRA"] == 0)
