@@ -25,10 +25,12 @@ SHIPPED = resources.files("myoarm.configs.arm") / "arm26.toml"
 IMPORT_ARGS = ["--min-activation", "0.01", "--range", "r_shoulder_elev=-60:50",
                "--fit-tolerance", "2e-3"]
 # The fits' largest moment-arm errors on the importer's check grid (the shipped file's header):
-# a single polynomial cannot follow the corners where a path starts to wrap round a surface
-# (docs/method.md §20), so only BICshort meets 1e-4 m.
-FIT_ARM_ERROR = {"TRIlong": 3.37e-4, "TRIlat": 3.29e-4, "TRImed": 3.29e-4, "BIClong": 7.45e-4,
-                 "BICshort": 9.16e-5, "BRA": 5.18e-4}
+# a polynomial cannot follow the corners where a path starts to wrap round a surface, a spline
+# can (TRIlat, TRImed, BRA); no continuous path follows OpenSim's own jumps in TRIlong's and
+# BIClong's length and moment arm at one shoulder angle (docs/method.md §20).
+FIT_ARM_ERROR = {"TRIlong": 3.37e-4, "TRIlat": 2.93e-5, "TRImed": 2.93e-5, "BIClong": 7.45e-4,
+                 "BICshort": 9.16e-5, "BRA": 4.65e-5}
+WITHIN_TARGET = ("TRIlat", "TRImed", "BICshort", "BRA")  # 1e-4 m in both, on any grid
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +88,7 @@ def test_moment_arms_equal_opensims_over_a_grid(opensim_arm26):
     err = dict(zip(arm.muscle_names, np.abs(ours - theirs).max(axis=(0, 2)), strict=True))
     for name, bound in FIT_ARM_ERROR.items():  # this grid is not the fit's: a little above
         assert err[name] <= max(1e-4, 1.1 * bound), (name, err[name])
-    assert err["BICshort"] <= 1e-4
+    assert all(err[name] <= 1e-4 for name in WITHIN_TARGET), err
 
 
 def test_drawn_path_points_and_joints_are_opensims_at_any_pose(opensim_arm26):
@@ -168,8 +170,8 @@ def test_our_problem_on_opensims_geometry_is_opensims(replayed, opensim_arm26):
 
 def test_activations_near_opensims_static_optimisation(replayed, opensim_arm26):
     """The replay end to end, our fitted paths included: within 2e-3 (OpenSim's own
-    tolerance) but for the paths' fit error near the wrap corners; 2.5e-3 is what it allows
-    (2.09e-3 seen, in TRIlat at the elbow's wrap corner, moment arm off by 3e-4 m)."""
+    tolerance); 1.3e-3 seen (BIClong), TRIlat 1.1e-3 since its spline follows the elbow's wrap
+    corner (2.09e-3 with its degree-12 polynomial, moment arm off by 3e-4 m)."""
     model, state = opensim_arm26
     q, qd, tau = (_columns(replayed, p) for p in ("q", "qd", "tau"))
     ours = np.stack([replayed[f"a_{m}"] for m in MUSCLES], axis=1)
@@ -178,7 +180,6 @@ def test_activations_near_opensims_static_optimisation(replayed, opensim_arm26):
         _set(model, state, q[n], qd[n])
         theirs[n] = _opensim_so(model, state, tau[n])
     err = dict(zip(MUSCLES, np.abs(ours - theirs).max(axis=0), strict=True))
-    assert max(err.values()) <= 2.5e-3, err
-    assert err["BRA"] <= 2e-3 and err["BICshort"] <= 2e-3 and err["TRIlong"] <= 2e-3
+    assert max(err.values()) <= 2e-3, err
     assert ours.max() > 0.1  # the motion does load the arm
     assert np.all(replayed["flags_BRA"] == 0)
