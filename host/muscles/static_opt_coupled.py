@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from myoarm.host.dynamics.small_linalg import solve_spd
-from myoarm.host.muscles.curves import MAX_TENDON_FORCE
+from myoarm.host.muscles.curves import FV_HILL, MAX_TENDON_FORCE
 from myoarm.host.muscles.equilibrium import OK, loaded_geometry
 from myoarm.host.muscles.layout import (
     COS,
@@ -48,11 +48,12 @@ from myoarm.host.muscles.layout import (
     STRAIN,
     W,
 )
-from myoarm.host.muscles.static_opt import _CANNOT, activation_for
+from myoarm.host.muscles.static_opt import _CANNOT, activation_for, activation_slope
 
 _GN_ITER = 40  # Gauss–Newton steps at most
 _NEWTON_ITER = 60  # semismooth Newton steps per QP at most
-_X_TOL = 1e-13  # F0: the forces have stopped changing
+_X_TOL = 1e-11  # F0: the forces have stopped changing (a step this small is taken, then stop)
+_COST_ROUNDING = 1e-13  # relative: what Σ a² can be off by rounding (6 muscles: ~1e-16)
 _H = 1e-7  # F0: the step of the slope β
 _ROUNDING_STEP = 1e-6  # F0: _balance's largest correction (it only mends rounding)
 _CAP_ITER = 64  # bisection halvings of the force at a = 1 (to rounding)
@@ -72,6 +73,17 @@ def _slope(x, a_x, lo, cap, lmt, p, v, fv_model):
         if a_lo < _CANNOT:
             return max((a_x - a_lo) / _H, 1e-12)
     return 1.0  # a box narrower than _H: y's box is a point, any slope keeps B well scaled
+
+
+@njit(cache=True)
+def _linearise(x, lo, cap, lmt, p, v, fv_model):
+    """(a, β) at x: the Hill curve's exact slope (activation_slope), else a finite one."""
+    if fv_model == FV_HILL:
+        a, slope = activation_slope(x, lmt, p, v)
+        if a < _CANNOT:
+            return a, max(slope, 1e-12)
+    a = _activation(x, lmt, p, v, fv_model)
+    return a, _slope(x, a, lo, cap, lmt, p, v, fv_model)
 
 
 @njit(cache=True)
@@ -146,6 +158,9 @@ def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
             slope += grad[i] * step[i]
         t = 1.0
         accepted = False
+        # near the maximiser D's rise (~slope) is below D's rounding: there the full step is
+        # taken when it shrinks the gradient (D is piecewise quadratic: Newton's step is exact)
+        flat = 0.5 * slope <= 1e-12 * (abs(value) + 1e-300)
         for _ in range(60):
             for i in range(nb):
                 lam[i] = base[i] + t * step[i]
@@ -153,6 +168,13 @@ def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
             if trial >= value + 1e-4 * t * slope:
                 accepted = True
                 break
+            if flat:
+                shrunk = 0.0
+                for j in range(nb):
+                    shrunk = max(shrunk, abs(grad[j]))
+                if shrunk < norm:
+                    accepted = True
+                    break
             t *= 0.5
         if not accepted:
             for i in range(nb):
@@ -237,9 +259,9 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
     for _ in range(_GN_ITER + m):
         for i in range(nv):
             k = var[i]
-            a_x = _activation(x[i], out[n, k, LMT], mp[k], vel[k], fv_model)
+            a_x, beta[i] = _linearise(x[i], lo[i], cap[i], out[n, k, LMT], mp[k], vel[k],
+                                      fv_model)
             alpha[i] = a_x
-            beta[i] = _slope(x[i], a_x, lo[i], cap[i], out[n, k, LMT], mp[k], vel[k], fv_model)
             ylo[i] = a_x + beta[i] * (lo[i] - x[i])
             yhi[i] = a_x + beta[i] * (cap[i] - x[i])
         for j in range(nb):
@@ -261,11 +283,20 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         if found:  # a smaller box: solve again from the same x
             fresh = True
             continue
+        full = 0.0
+        for i in range(nv):
+            full = max(full, abs(trial[i] - x[i]))
+        if full <= _X_TOL:  # Gauss–Newton's steps shrink ~100-fold each: the rest is rounding
+            for i in range(nv):
+                x[i] = trial[i]
+            break
         # once x balances, every iterate makes the same torques (or the same least
-        # violation): backtracking along the segment keeps that and makes Σ a² fall
+        # violation): backtracking along the segment keeps that and makes Σ a² fall (a rise
+        # within Σ a²'s rounding is no rise: there the steps are ~1e-7 F0 and Gauss–Newton
+        # converges on its own; backtracking them on rounding noise would stall it)
         t = 1.0
         new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv)
-        while not fresh and new_cost > cost and t > 1e-6:
+        while not fresh and new_cost > cost * (1.0 + _COST_ROUNDING) and t > 1e-6:
             t *= 0.5
             new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv)
         fresh = False
@@ -276,7 +307,7 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
             x[i] = new
         cost = new_cost
         steps += 1
-        if change <= _X_TOL or steps >= _GN_ITER:
+        if steps >= _GN_ITER:
             break
     balanced = _balance(x, lo, a_mat, tau, rows, nb, nv, jac, res, var, out, n, mp, vel,
                         fv_model)
