@@ -108,12 +108,15 @@ def _cap(ok, bad, lmt, p, v, fv_model):
 
 
 @njit(cache=True)
-def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv):
-    """Σ a² at x + t (trial − x)."""
+def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_at, b_at):
+    """Σ a² at x + t (trial − x); a and β there into a_at, b_at (the next linearisation)."""
     total = 0.0
     for i in range(nv):
         k = var[i]
-        a = _activation(x[i] + t * (trial[i] - x[i]), out[n, k, LMT], mp[k], vel[k], fv_model)
+        a, b = _linearise(x[i] + t * (trial[i] - x[i]), lo[i], cap[i], out[n, k, LMT], mp[k],
+                          vel[k], fv_model)
+        a_at[i] = a
+        b_at[i] = b
         total += a * a
     return total
 
@@ -256,14 +259,16 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
     cost = math.inf
     fresh = True  # the next step is taken whole: x does not yet balance (or least-violate)
     steps = 0
+    ready = False  # alpha, beta hold a and β at x (from the cost of the step that made x)
     for _ in range(_GN_ITER + m):
         for i in range(nv):
-            k = var[i]
-            a_x, beta[i] = _linearise(x[i], lo[i], cap[i], out[n, k, LMT], mp[k], vel[k],
-                                      fv_model)
-            alpha[i] = a_x
-            ylo[i] = a_x + beta[i] * (lo[i] - x[i])
-            yhi[i] = a_x + beta[i] * (cap[i] - x[i])
+            if not ready:
+                k = var[i]
+                alpha[i], beta[i] = _linearise(x[i], lo[i], cap[i], out[n, k, LMT], mp[k],
+                                               vel[k], fv_model)
+            ylo[i] = alpha[i] + beta[i] * (lo[i] - x[i])
+            yhi[i] = alpha[i] + beta[i] * (cap[i] - x[i])
+        ready = False
         for j in range(nb):
             s = tau[rows[j]]
             for i in range(nv):
@@ -295,17 +300,16 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         # within Σ a²'s rounding is no rise: there the steps are ~1e-7 F0 and Gauss–Newton
         # converges on its own; backtracking them on rounding noise would stall it)
         t = 1.0
-        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv)
+        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha, beta)
         while not fresh and new_cost > cost * (1.0 + _COST_ROUNDING) and t > 1e-6:
             t *= 0.5
-            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv)
+            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha,
+                             beta)
         fresh = False
-        change = 0.0
         for i in range(nv):
-            new = x[i] + t * (trial[i] - x[i])
-            change = max(change, abs(new - x[i]))
-            x[i] = new
+            x[i] = x[i] + t * (trial[i] - x[i])
         cost = new_cost
+        ready = True
         steps += 1
         if steps >= _GN_ITER:
             break
