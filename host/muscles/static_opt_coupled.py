@@ -77,13 +77,17 @@ def _slope(x, a_x, lo, cap, lmt, p, v, fv_model):
 
 @njit(cache=True)
 def _linearise(x, lo, cap, lmt, p, v, fv_model):
-    """(a, β) at x: the Hill curve's exact slope (activation_slope), else a finite one."""
+    """(a, β, over) at x: the Hill curve's exact slope (activation_slope), else a finite one;
+    over: the fiber cannot make x (a is then 1, as _activation)."""
     if fv_model == FV_HILL:
         a, slope = activation_slope(x, lmt, p, v)
         if a < _CANNOT:
-            return a, max(slope, 1e-12)
-    a = _activation(x, lmt, p, v, fv_model)
-    return a, _slope(x, a, lo, cap, lmt, p, v, fv_model)
+            return a, max(slope, 1e-12), False
+    a = activation_for(x, lmt, p, v, fv_model)
+    over = a >= _CANNOT
+    if over:
+        a = 1.0
+    return a, _slope(x, a, lo, cap, lmt, p, v, fv_model), over
 
 
 @njit(cache=True)
@@ -108,16 +112,15 @@ def _cap(ok, bad, lmt, p, v, fv_model):
 
 
 @njit(cache=True)
-def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_at, b_at):
-    """Σ a² at x + t (trial − x); a and β there into a_at, b_at (the next linearisation)."""
+def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_at, b_at, over):
+    """Σ a² at x + t (trial − x); a, β there into a_at, b_at (the next linearisation), and
+    into over whether the fiber cannot make that force."""
     total = 0.0
     for i in range(nv):
         k = var[i]
-        a, b = _linearise(x[i] + t * (trial[i] - x[i]), lo[i], cap[i], out[n, k, LMT], mp[k],
-                          vel[k], fv_model)
-        a_at[i] = a
-        b_at[i] = b
-        total += a * a
+        a_at[i], b_at[i], over[i] = _linearise(x[i] + t * (trial[i] - x[i]), lo[i], cap[i],
+                                               out[n, k, LMT], mp[k], vel[k], fv_model)
+        total += a_at[i] * a_at[i]
     return total
 
 
@@ -238,6 +241,9 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
     yhi = np.empty(nv)
     y = np.empty(nv)
     trial = np.empty(nv)
+    a_try = np.empty(nv)
+    b_try = np.empty(nv)
+    over = np.empty(nv, dtype=np.bool_)
     known = np.empty(nv, dtype=np.bool_)
     a_mat = np.empty((nb, nv))
     b_mat = np.empty((nb, nv))
@@ -264,8 +270,8 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         for i in range(nv):
             if not ready:
                 k = var[i]
-                alpha[i], beta[i] = _linearise(x[i], lo[i], cap[i], out[n, k, LMT], mp[k],
-                                               vel[k], fv_model)
+                alpha[i], beta[i], _ = _linearise(x[i], lo[i], cap[i], out[n, k, LMT], mp[k],
+                                                  vel[k], fv_model)
             ylo[i] = alpha[i] + beta[i] * (lo[i] - x[i])
             yhi[i] = alpha[i] + beta[i] * (cap[i] - x[i])
         ready = False
@@ -276,12 +282,15 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
                 s += a_mat[j, i] * (alpha[i] / beta[i] - x[i])
             c[j] = s
         _box_qp(b_mat, c, ylo, yhi, lam, nb, nv, jac, res, y)
-        found = False
         for i in range(nv):
             trial[i] = min(cap[i], max(lo[i], x[i] + (y[i] - alpha[i]) / beta[i]))
+        t = 1.0
+        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_try,
+                         b_try, over)
+        found = False
+        for i in range(nv):
             k = var[i]
-            if not known[i] and activation_for(trial[i], out[n, k, LMT], mp[k], vel[k],
-                                               fv_model) >= _CANNOT:
+            if not known[i] and over[i]:
                 cap[i] = _cap(x[i], trial[i], out[n, k, LMT], mp[k], vel[k], fv_model)
                 known[i] = True
                 found = True
@@ -299,15 +308,15 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         # violation): backtracking along the segment keeps that and makes Σ a² fall (a rise
         # within Σ a²'s rounding is no rise: there the steps are ~1e-7 F0 and Gauss–Newton
         # converges on its own; backtracking them on rounding noise would stall it)
-        t = 1.0
-        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha, beta)
         while not fresh and new_cost > cost * (1.0 + _COST_ROUNDING) and t > 1e-6:
             t *= 0.5
-            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha,
-                             beta)
+            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_try,
+                             b_try, over)
         fresh = False
         for i in range(nv):
             x[i] = x[i] + t * (trial[i] - x[i])
+            alpha[i] = a_try[i]
+            beta[i] = b_try[i]
         cost = new_cost
         ready = True
         steps += 1
