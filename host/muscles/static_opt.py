@@ -19,7 +19,6 @@ from numba import njit
 
 from myoarm.host.muscles.activation import solve_activation
 from myoarm.host.muscles.curves import (
-    FV_HILL,
     MAX_TENDON_FORCE,
     TOE_STRAIN,
     force_velocity_hill,
@@ -71,32 +70,39 @@ def activation_for(force, lmt, p, v, fv_model):
 
 @njit(cache=True)
 def activation_slope(force, lmt, p, v):
-    """(a, da/dF̃) of the default (Hill) curve at normalised tendon force `force`: a as
-    activation_for (1 at eq. 7's cap, _CANNOT above it or where the tendon cannot carry it);
-    da/dF̃ the derivative of the uncapped branch a = (F̃/cos α − F̃_p)/(F̃_l F̃_v) (eq. 5–7,
-    9, 13, 14, 17), from the right at eq. 9's toe/linear joint and where the active part
-    starts (so at the passive force it is the rise of a, not 0)."""
+    """(a, da/dF̃) of the default (Hill) curve at normalised tendon force `force`: a exactly as
+    activation_for (the same operations, so the same bits: 1 at eq. 7's cap, _CANNOT above it
+    or where the tendon cannot carry it); da/dF̃ the derivative of the uncapped branch
+    a = (F̃/cos α − F̃_p)/(F̃_l F̃_v) (eq. 5–7, 9, 13, 14, 17), from the right at eq. 9's
+    toe/linear joint and where the active part starts (at the passive force it is the rise
+    of a, not 0). One pass: the slope reuses the force-length curve's two exponentials."""
     strain, lm, cos_a, outcome = loaded_geometry(force, lmt, p[L0T], p[W])
     if outcome != OK:
         return _CANNOT, 0.0
     ln = lm / p[L0M]
-    a, saturated = solve_activation(force, ln, cos_a, v, FV_HILL)
-    if saturated:
-        return _CANNOT, 0.0
+    needed = force / cos_a - passive_fiber_force(ln)  # as solve_activation
+    e1 = math.exp(-((4.0 * ln - 4.1) ** 2))
+    e2 = math.exp(-((5.0 * ln - 3.5) ** 2))
+    shape = 0.95 * (e1 + 0.7 * e2)  # force_length_shape
+    fv = force_velocity_hill(v)
+    if needed <= 0.0:
+        a = 0.0
+    else:
+        best = min(1.0, shape) * fv
+        if needed > best:
+            return _CANNOT, 0.0
+        a = 1.0 if needed == best else needed / (shape * fv)
+    if not shape * fv > 0.0:  # a fiber shortening at v0 or beyond, or far off its length
+        return a, 0.0
     d_strain = 1.0 / 25.0 if force < 25.0 * TOE_STRAIN else 1.0 / 37.5  # eq. 13
     d_along = -p[L0T] * d_strain  # eq. 14
     d_ln = cos_a * d_along / p[L0M]  # eq. 17: dl^M = cos α d(along)
     w = p[W]
     d_cos = d_along * w * w / (lm * lm * lm)
-    needed = force / cos_a - passive_fiber_force(ln)
     d_needed = 1.0 / cos_a - force * d_cos / (cos_a * cos_a)
     if ln > 1.0:
         d_needed -= 8.0 * (ln - 1.0) * d_ln  # eq. 6
-    e1 = math.exp(-((4.0 * ln - 4.1) ** 2))
-    e2 = math.exp(-((5.0 * ln - 3.5) ** 2))
-    shape = 0.95 * (e1 + 0.7 * e2)  # eq. 7's bracket, as force_length_shape
     d_shape = 0.95 * (-8.0 * (4.0 * ln - 4.1) * e1 - 7.0 * (5.0 * ln - 3.5) * e2) * d_ln
-    fv = force_velocity_hill(v)
     return a, (d_needed - needed * d_shape / shape) / (shape * fv)
 
 

@@ -112,23 +112,32 @@ def _cap(ok, bad, lmt, p, v, fv_model):
 
 
 @njit(cache=True)
-def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_at, b_at, over):
+def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha, beta, a_at, b_at,
+          over):
     """Σ a² at x + t (trial − x); a, β there into a_at, b_at (the next linearisation), and
-    into over whether the fiber cannot make that force."""
+    into over whether the fiber cannot make that force. A muscle that does not move keeps
+    alpha, beta (a, β at x; x is a force it makes): a passive one, mostly."""
     total = 0.0
     for i in range(nv):
-        k = var[i]
-        a_at[i], b_at[i], over[i] = _linearise(x[i] + t * (trial[i] - x[i]), lo[i], cap[i],
-                                               out[n, k, LMT], mp[k], vel[k], fv_model)
+        at = x[i] + t * (trial[i] - x[i])
+        if at == x[i]:
+            a_at[i] = alpha[i]
+            b_at[i] = beta[i]
+            over[i] = False
+        else:
+            k = var[i]
+            a_at[i], b_at[i], over[i] = _linearise(at, lo[i], cap[i], out[n, k, LMT], mp[k],
+                                                   vel[k], fv_model)
         total += a_at[i] * a_at[i]
     return total
 
 
 @njit(cache=True)
-def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
+def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y, step, base):
     """Solve eq. S1: y = clip(Bᵀλ, lo, hi) with λ maximising the concave, once differentiable
     dual D(λ) = λᵀc − Σ_k φ_k((Bᵀλ)_k) − ε|λ|²/2 (φ_k(s) = max_{lo ≤ y ≤ hi} sy − y²/2), by
-    Newton's method with an Armijo line search on D. b (nb, nv); λ in/out (warm start)."""
+    Newton's method with an Armijo line search on D. b (nb, nv); λ in/out (warm start);
+    step, base (nb,): scratch."""
     scale = 0.0
     for j in range(nb):
         for k in range(nv):
@@ -136,8 +145,6 @@ def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
     eps = _EPS * (scale + 1e-300)
     tol = 1e-14 * (math.sqrt(scale) + 1.0)
     value = _dual(b, c, lo, hi, lam, nb, nv, eps, grad, y)
-    step = np.empty(nb)
-    base = np.empty(nb)
     for _ in range(_NEWTON_ITER):
         norm = 0.0
         for j in range(nb):
@@ -232,25 +239,18 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         if not flags[n, k] & F_SLACK:
             var[nv] = k
             nv += 1
-    x = np.empty(nv)
-    lo = np.empty(nv)
-    cap = np.empty(nv)
-    alpha = np.empty(nv)
-    beta = np.empty(nv)
-    ylo = np.empty(nv)
-    yhi = np.empty(nv)
-    y = np.empty(nv)
-    trial = np.empty(nv)
-    a_try = np.empty(nv)
-    b_try = np.empty(nv)
-    over = np.empty(nv, dtype=np.bool_)
-    known = np.empty(nv, dtype=np.bool_)
-    a_mat = np.empty((nb, nv))
-    b_mat = np.empty((nb, nv))
-    c = np.empty(nb)
-    lam = np.zeros(nb)
+    # one allocation each for the vectors (per sample, several are a measurable share)
+    work = np.empty((11, nv))
+    x, lo, cap, alpha, beta, ylo, yhi, y, trial, a_try, b_try = (
+        work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7], work[8],
+        work[9], work[10])
+    marks = np.empty((2, nv), dtype=np.bool_)
+    over, known = marks[0], marks[1]
+    mats = np.empty((2, nb, nv))
+    a_mat, b_mat = mats[0], mats[1]
+    small = np.zeros((5, nb))
+    c, lam, res, step, base = small[0], small[1], small[2], small[3], small[4]
     jac = np.empty((nb, nb))
-    res = np.empty(nb)
     for i in range(nv):
         k = var[i]
         lo[i] = out[n, k, FT] / mp[k, F0]
@@ -281,12 +281,12 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
                 b_mat[j, i] = a_mat[j, i] / beta[i]
                 s += a_mat[j, i] * (alpha[i] / beta[i] - x[i])
             c[j] = s
-        _box_qp(b_mat, c, ylo, yhi, lam, nb, nv, jac, res, y)
+        _box_qp(b_mat, c, ylo, yhi, lam, nb, nv, jac, res, y, step, base)
         for i in range(nv):
             trial[i] = min(cap[i], max(lo[i], x[i] + (y[i] - alpha[i]) / beta[i]))
         t = 1.0
-        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_try,
-                         b_try, over)
+        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha, beta,
+                         a_try, b_try, over)
         found = False
         for i in range(nv):
             k = var[i]
@@ -310,8 +310,8 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         # converges on its own; backtracking them on rounding noise would stall it)
         while not fresh and new_cost > cost * (1.0 + _COST_ROUNDING) and t > 1e-6:
             t *= 0.5
-            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, a_try,
-                             b_try, over)
+            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha,
+                             beta, a_try, b_try, over)
         fresh = False
         for i in range(nv):
             x[i] = x[i] + t * (trial[i] - x[i])
