@@ -25,7 +25,7 @@ from myoarm.host.muscles.estimator import (
 )
 from myoarm.host.muscles.fitting import fit_muscle
 from myoarm.host.muscles.flags import MuscleFlag
-from myoarm.host.muscles.static_opt import activation_for
+from myoarm.host.muscles.static_opt import activation_for, activation_slope
 
 SO = EstimatorOptions(estimator="static-opt")
 SERVO = load_arm("servo-arm-thesis")  # thesis strength: nothing saturates in C
@@ -180,3 +180,29 @@ def test_estimate_cli_takes_the_estimator(tmp_path, capsys):
     assert main([*common, "--out", str(a)]) == 0
     assert main([*common, "--estimator", "static-opt", "--out", str(b)]) == 0
     assert a.read_text() == b.read_text()  # one muscle pulls each way on the servo arm
+
+
+def test_activation_slope_is_activation_for_and_its_derivative():
+    """activation_slope's a is activation_for's bit for bit (also 0, 1 and _CANNOT); its slope
+    is a central difference's where a is smooth (away from eq. 9's joint at F̃ = 0.5)."""
+    from myoarm.host.muscles.general import pack_general
+    from myoarm.host.muscles.layout import L0M, L0T
+
+    mp = pack_general(load_arm("arm26")).mp
+    rng = np.random.default_rng(7)
+    kinds, h = set(), 1e-6
+    for k in range(mp.shape[0]):
+        p = mp[k]
+        for _ in range(3000):
+            lmt = p[L0T] + p[L0M] * rng.uniform(0.3, 1.8)
+            f = rng.uniform(0.0, 3.6)
+            v = rng.choice([0.0, rng.uniform(-1.2, 1.2)])
+            a, slope = activation_slope(f, lmt, p, v)
+            assert a == activation_for(f, lmt, p, v, 0), (k, f, lmt, v)
+            kinds.add("cannot" if a >= 2.0 else "zero" if a == 0.0 else "inside")
+            if 1e-3 < a < 0.999 and abs(f - 0.5) > 1e-4:
+                up = activation_for(f + h, lmt, p, v, 0)
+                down = activation_for(f - h, lmt, p, v, 0)
+                if up < 1.0 and down > 0.0:
+                    assert slope == pytest.approx((up - down) / (2 * h), rel=1e-6, abs=1e-6)
+    assert kinds == {"cannot", "zero", "inside"}
