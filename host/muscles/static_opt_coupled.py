@@ -21,7 +21,9 @@ solution is y = clip(Bᵀλ, l, u) (KKT of a separable box QP) with λ maximisin
 regularised dual (Newton's method with an Armijo line search). ε (tiny, relative) makes the
 maximiser exist always: where no activations in the box make the torques (infeasible), it is
 the least-violation answer, minimising ‖By − c‖ with the smallest ‖y‖ among those. Each step
-is backtracked until Σ a² falls; repeat until the forces stop changing.
+is backtracked until Σ a² falls (beyond its rounding); repeat until a step moves the forces by
+no more than _X_TOL. β is the Hill curve's exact slope (static_opt.activation_slope): a finite
+difference's error would shift the fixed point, where a_k β_k = (Aᵀλ)_k.
 """
 
 from __future__ import annotations
