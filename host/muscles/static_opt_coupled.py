@@ -21,7 +21,9 @@ solution is y = clip(Bᵀλ, l, u) (KKT of a separable box QP) with λ maximisin
 regularised dual (Newton's method with an Armijo line search). ε (tiny, relative) makes the
 maximiser exist always: where no activations in the box make the torques (infeasible), it is
 the least-violation answer, minimising ‖By − c‖ with the smallest ‖y‖ among those. Each step
-is backtracked until Σ a² falls; repeat until the forces stop changing.
+is backtracked until Σ a² falls (beyond its rounding); repeat until a step moves the forces by
+no more than _X_TOL. β is the Hill curve's exact slope (static_opt.activation_slope): a finite
+difference's error would shift the fixed point, where a_k β_k = (Aᵀλ)_k.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from myoarm.host.dynamics.small_linalg import solve_spd
-from myoarm.host.muscles.curves import MAX_TENDON_FORCE
+from myoarm.host.muscles.curves import FV_HILL, MAX_TENDON_FORCE
 from myoarm.host.muscles.equilibrium import OK, loaded_geometry
 from myoarm.host.muscles.layout import (
     COS,
@@ -48,11 +50,12 @@ from myoarm.host.muscles.layout import (
     STRAIN,
     W,
 )
-from myoarm.host.muscles.static_opt import _CANNOT, activation_for
+from myoarm.host.muscles.static_opt import _CANNOT, activation_for, activation_slope
 
 _GN_ITER = 40  # Gauss–Newton steps at most
 _NEWTON_ITER = 60  # semismooth Newton steps per QP at most
-_X_TOL = 1e-13  # F0: the forces have stopped changing
+_X_TOL = 1e-11  # F0: the forces have stopped changing (a step this small is taken, then stop)
+_COST_ROUNDING = 1e-13  # relative: what Σ a² can be off by rounding (6 muscles: ~1e-16)
 _H = 1e-7  # F0: the step of the slope β
 _ROUNDING_STEP = 1e-6  # F0: _balance's largest correction (it only mends rounding)
 _CAP_ITER = 64  # bisection halvings of the force at a = 1 (to rounding)
@@ -72,6 +75,21 @@ def _slope(x, a_x, lo, cap, lmt, p, v, fv_model):
         if a_lo < _CANNOT:
             return max((a_x - a_lo) / _H, 1e-12)
     return 1.0  # a box narrower than _H: y's box is a point, any slope keeps B well scaled
+
+
+@njit(cache=True)
+def _linearise(x, lo, cap, lmt, p, v, fv_model):
+    """(a, β, over) at x: the Hill curve's exact slope (activation_slope), else a finite one;
+    over: the fiber cannot make x (a is then 1, as _activation)."""
+    if fv_model == FV_HILL:
+        a, slope = activation_slope(x, lmt, p, v)
+        if a < _CANNOT:
+            return a, max(slope, 1e-12), False
+    a = activation_for(x, lmt, p, v, fv_model)
+    over = a >= _CANNOT
+    if over:
+        a = 1.0
+    return a, _slope(x, a, lo, cap, lmt, p, v, fv_model), over
 
 
 @njit(cache=True)
@@ -96,21 +114,32 @@ def _cap(ok, bad, lmt, p, v, fv_model):
 
 
 @njit(cache=True)
-def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv):
-    """Σ a² at x + t (trial − x)."""
+def _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha, beta, a_at, b_at,
+          over):
+    """Σ a² at x + t (trial − x); a, β there into a_at, b_at (the next linearisation), and
+    into over whether the fiber cannot make that force. A muscle that does not move keeps
+    alpha, beta (a, β at x; x is a force it makes): a passive one, mostly."""
     total = 0.0
     for i in range(nv):
-        k = var[i]
-        a = _activation(x[i] + t * (trial[i] - x[i]), out[n, k, LMT], mp[k], vel[k], fv_model)
-        total += a * a
+        at = x[i] + t * (trial[i] - x[i])
+        if at == x[i]:
+            a_at[i] = alpha[i]
+            b_at[i] = beta[i]
+            over[i] = False
+        else:
+            k = var[i]
+            a_at[i], b_at[i], over[i] = _linearise(at, lo[i], cap[i], out[n, k, LMT], mp[k],
+                                                   vel[k], fv_model)
+        total += a_at[i] * a_at[i]
     return total
 
 
 @njit(cache=True)
-def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
+def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y, step, base):
     """Solve eq. S1: y = clip(Bᵀλ, lo, hi) with λ maximising the concave, once differentiable
     dual D(λ) = λᵀc − Σ_k φ_k((Bᵀλ)_k) − ε|λ|²/2 (φ_k(s) = max_{lo ≤ y ≤ hi} sy − y²/2), by
-    Newton's method with an Armijo line search on D. b (nb, nv); λ in/out (warm start)."""
+    Newton's method with an Armijo line search on D. b (nb, nv); λ in/out (warm start);
+    step, base (nb,): scratch."""
     scale = 0.0
     for j in range(nb):
         for k in range(nv):
@@ -118,8 +147,6 @@ def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
     eps = _EPS * (scale + 1e-300)
     tol = 1e-14 * (math.sqrt(scale) + 1.0)
     value = _dual(b, c, lo, hi, lam, nb, nv, eps, grad, y)
-    step = np.empty(nb)
-    base = np.empty(nb)
     for _ in range(_NEWTON_ITER):
         norm = 0.0
         for j in range(nb):
@@ -146,6 +173,9 @@ def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
             slope += grad[i] * step[i]
         t = 1.0
         accepted = False
+        # near the maximiser D's rise (~slope) is below D's rounding: there the full step is
+        # taken when it shrinks the gradient (D is piecewise quadratic: Newton's step is exact)
+        flat = 0.5 * slope <= 1e-12 * (abs(value) + 1e-300)
         for _ in range(60):
             for i in range(nb):
                 lam[i] = base[i] + t * step[i]
@@ -153,6 +183,13 @@ def _box_qp(b, c, lo, hi, lam, nb, nv, scratch_j, grad, y):
             if trial >= value + 1e-4 * t * slope:
                 accepted = True
                 break
+            if flat:
+                shrunk = 0.0
+                for j in range(nb):
+                    shrunk = max(shrunk, abs(grad[j]))
+                if shrunk < norm:
+                    accepted = True
+                    break
             t *= 0.5
         if not accepted:
             for i in range(nb):
@@ -204,22 +241,18 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
         if not flags[n, k] & F_SLACK:
             var[nv] = k
             nv += 1
-    x = np.empty(nv)
-    lo = np.empty(nv)
-    cap = np.empty(nv)
-    alpha = np.empty(nv)
-    beta = np.empty(nv)
-    ylo = np.empty(nv)
-    yhi = np.empty(nv)
-    y = np.empty(nv)
-    trial = np.empty(nv)
-    known = np.empty(nv, dtype=np.bool_)
-    a_mat = np.empty((nb, nv))
-    b_mat = np.empty((nb, nv))
-    c = np.empty(nb)
-    lam = np.zeros(nb)
+    # one allocation each for the vectors (per sample, several are a measurable share)
+    work = np.empty((11, nv))
+    x, lo, cap, alpha, beta, ylo, yhi, y, trial, a_try, b_try = (
+        work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7], work[8],
+        work[9], work[10])
+    marks = np.empty((2, nv), dtype=np.bool_)
+    over, known = marks[0], marks[1]
+    mats = np.empty((2, nb, nv))
+    a_mat, b_mat = mats[0], mats[1]
+    small = np.zeros((5, nb))
+    c, lam, res, step, base = small[0], small[1], small[2], small[3], small[4]
     jac = np.empty((nb, nb))
-    res = np.empty(nb)
     for i in range(nv):
         k = var[i]
         lo[i] = out[n, k, FT] / mp[k, F0]
@@ -234,49 +267,62 @@ def coupled_share(n, mp, arms, rows, tau, out, flags, agonist, fv_model, vel):
     cost = math.inf
     fresh = True  # the next step is taken whole: x does not yet balance (or least-violate)
     steps = 0
+    ready = False  # alpha, beta hold a and β at x (from the cost of the step that made x)
     for _ in range(_GN_ITER + m):
         for i in range(nv):
-            k = var[i]
-            a_x = _activation(x[i], out[n, k, LMT], mp[k], vel[k], fv_model)
-            alpha[i] = a_x
-            beta[i] = _slope(x[i], a_x, lo[i], cap[i], out[n, k, LMT], mp[k], vel[k], fv_model)
-            ylo[i] = a_x + beta[i] * (lo[i] - x[i])
-            yhi[i] = a_x + beta[i] * (cap[i] - x[i])
+            if not ready:
+                k = var[i]
+                alpha[i], beta[i], _ = _linearise(x[i], lo[i], cap[i], out[n, k, LMT], mp[k],
+                                                  vel[k], fv_model)
+            ylo[i] = alpha[i] + beta[i] * (lo[i] - x[i])
+            yhi[i] = alpha[i] + beta[i] * (cap[i] - x[i])
+        ready = False
         for j in range(nb):
             s = tau[rows[j]]
             for i in range(nv):
                 b_mat[j, i] = a_mat[j, i] / beta[i]
                 s += a_mat[j, i] * (alpha[i] / beta[i] - x[i])
             c[j] = s
-        _box_qp(b_mat, c, ylo, yhi, lam, nb, nv, jac, res, y)
-        found = False
+        _box_qp(b_mat, c, ylo, yhi, lam, nb, nv, jac, res, y, step, base)
         for i in range(nv):
             trial[i] = min(cap[i], max(lo[i], x[i] + (y[i] - alpha[i]) / beta[i]))
+        t = 1.0
+        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha, beta,
+                         a_try, b_try, over)
+        found = False
+        for i in range(nv):
             k = var[i]
-            if not known[i] and activation_for(trial[i], out[n, k, LMT], mp[k], vel[k],
-                                               fv_model) >= _CANNOT:
+            if not known[i] and over[i]:
                 cap[i] = _cap(x[i], trial[i], out[n, k, LMT], mp[k], vel[k], fv_model)
                 known[i] = True
                 found = True
         if found:  # a smaller box: solve again from the same x
             fresh = True
             continue
-        # once x balances, every iterate makes the same torques (or the same least
-        # violation): backtracking along the segment keeps that and makes Σ a² fall
-        t = 1.0
-        new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv)
-        while not fresh and new_cost > cost and t > 1e-6:
-            t *= 0.5
-            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv)
-        fresh = False
-        change = 0.0
+        full = 0.0
         for i in range(nv):
-            new = x[i] + t * (trial[i] - x[i])
-            change = max(change, abs(new - x[i]))
-            x[i] = new
+            full = max(full, abs(trial[i] - x[i]))
+        if full <= _X_TOL:  # Gauss–Newton's steps shrink ~100-fold each: the rest is rounding
+            for i in range(nv):
+                x[i] = trial[i]
+            break
+        # once x balances, every iterate makes the same torques (or the same least
+        # violation): backtracking along the segment keeps that and makes Σ a² fall (a rise
+        # within Σ a²'s rounding is no rise: there the steps are ~1e-7 F0 and Gauss–Newton
+        # converges on its own; backtracking them on rounding noise would stall it)
+        while not fresh and new_cost > cost * (1.0 + _COST_ROUNDING) and t > 1e-6:
+            t *= 0.5
+            new_cost = _cost(trial, x, t, out, n, var, mp, vel, fv_model, nv, lo, cap, alpha,
+                             beta, a_try, b_try, over)
+        fresh = False
+        for i in range(nv):
+            x[i] = x[i] + t * (trial[i] - x[i])
+            alpha[i] = a_try[i]
+            beta[i] = b_try[i]
         cost = new_cost
+        ready = True
         steps += 1
-        if change <= _X_TOL or steps >= _GN_ITER:
+        if steps >= _GN_ITER:
             break
     balanced = _balance(x, lo, a_mat, tau, rows, nb, nv, jac, res, var, out, n, mp, vel,
                         fv_model)
