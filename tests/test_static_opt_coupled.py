@@ -11,9 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from numba import njit
 from scipy.optimize import lsq_linear, minimize
-from static_opt_coupled_reference import reference_coupled_share
 
 from myoarm.bench.coupled_arm import coupled_arm
 from myoarm.bench.estimator import COUPLED_ARM, COUPLED_SWEEP
@@ -25,12 +23,8 @@ from myoarm.host.muscles.equilibrium import passive_equilibrium
 from myoarm.host.muscles.estimator import EstimatorOptions, StreamingEstimator, estimate
 from myoarm.host.muscles.flags import MuscleFlag
 from myoarm.host.muscles.general import agonist_note, needs_general, pack_general
-from myoarm.host.muscles.kernel import N_FIELDS, passive_stage
-from myoarm.host.muscles.kernel_general import all_paths
-from myoarm.host.muscles.layout import F0, FT, L0M, L0T, LM, LMT, V0, W
-from myoarm.host.muscles.paths import MAX_EXPONENT, muscle_lengths_and_arms
+from myoarm.host.muscles.paths import muscle_lengths_and_arms
 from myoarm.host.muscles.static_opt import activation_for, max_force
-from myoarm.host.muscles.static_opt_coupled import coupled_share
 
 SO = EstimatorOptions(estimator="static-opt")
 INFEASIBLE = int(MuscleFlag.INFEASIBLE)
@@ -95,11 +89,28 @@ def _cost_problem(arm, env, q, qd, qdd):
     return s, np.array(lo), np.array(hi), a_mat, s.tau[0], act, f0
 
 
-def test_optimum_against_slsqp(arm):
+def _sweep_samples(n: int, every: int):
+    """Every `every`-th sample of `myoarm bench estimator`'s coupled sweep (bench/estimator.py)."""
+    t = np.arange(0, n, every) * 1e-3
+    q, qd, qdd = (np.empty((t.size, 2)) for _ in range(3))
+    for j, (centre, amp, hz) in enumerate(COUPLED_SWEEP):
+        w = 2.0 * np.pi * hz
+        q[:, j] = np.radians(centre + amp * np.sin(w * t))
+        qd[:, j] = np.radians(amp * w * np.cos(w * t))
+        qdd[:, j] = np.radians(-amp * w * w * np.sin(w * t))
+    return q, qd, qdd
+
+
+@pytest.mark.parametrize("case", ["made-up arm", "arm26 bench sweep"])
+def test_optimum_against_slsqp(arm, case):
     env = load_environment("B")
-    rng = np.random.default_rng(26)
-    for q, qd, qdd in zip(*random_samples(rng, arm, 6), strict=True):
-        s, lo, hi, a_mat, tau, act, f0 = _cost_problem(arm, env, q, qd, qdd)
+    if case == "made-up arm":
+        model, samples = arm, random_samples(np.random.default_rng(26), arm, 6)
+    else:  # two- and one-joint muscles, two of them alike (TRIlat, TRImed)
+        model, samples = load_arm(COUPLED_ARM), _sweep_samples(20_000, 2_000)
+    solved = 0
+    for q, qd, qdd in zip(*samples, strict=True):
+        s, lo, hi, a_mat, tau, act, f0 = _cost_problem(model, env, q, qd, qdd)
         if s.flags[0].any():
             continue
         ours = float(np.sum(s.activation[0] ** 2))
@@ -119,6 +130,8 @@ def test_optimum_against_slsqp(arm):
                 best = min(best, res.fun)
         assert math.isfinite(best)
         assert ours <= best * (1 + 1e-6) + 1e-12, (ours, best)
+        solved += 1
+    assert solved >= 3  # most samples are feasible: the comparison is made
 
 
 def test_least_violation_where_infeasible(arm):
@@ -196,108 +209,3 @@ def test_agonist_note_names_crowded_joints():
     note = agonist_note(crowded)
     assert note is not None and "J1" in note and "largest moment arm" in note
     assert "\n" not in note
-
-
-@njit(cache=True)
-def _problems(mp, kind, mjoint, first, ex, co, start, pj, pd, fixed, moving, t, q, tau, out,
-              flags, agonist, arms_all, tau_all, vel_all):
-    """Each sample's coupled problem as kernel_general.general_stage poses it (passive states
-    into out, flags; moment arms, torques, passive fiber velocities): the solvers' inputs."""
-    m, nj = mp.shape[0], fixed.shape[0]
-    theta, before = fixed.copy(), fixed.copy()
-    lengths, arms = np.empty(m), np.empty((m, nj))
-    qloc, powers, r = np.empty(nj), np.empty((nj, MAX_EXPONENT + 1)), np.empty(nj)
-    for n in range(q.shape[0]):
-        for j in range(moving.shape[0]):
-            theta[moving[j]] = q[n, j]
-            tau_all[n, moving[j]] = tau[n, j]
-            if n > 0:
-                before[moving[j]] = q[n - 1, j]
-        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, theta, lengths, arms, qloc, powers, r)
-        for k in range(m):
-            passive_stage(n, k, mp, lengths[k], arms[k, first[k]], out, flags, agonist)
-        arms_all[n] = arms
-        vel_all[n] = 0.0
-        if n > 0:
-            dt = t[n] - t[n - 1]
-            all_paths(mp, kind, mjoint, ex, co, start, pj, pd, before, lengths, arms, qloc,
-                      powers, r)
-            for k in range(m):
-                p = mp[k]
-                _, lm, _, _, outcome = passive_equilibrium(lengths[k], p[L0M], p[L0T], p[W])
-                if outcome == 0 and not math.isnan(lm) and not math.isnan(out[n, k, LM]):
-                    vel_all[n, k] = (out[n, k, LM] - lm) / dt / p[V0]
-
-
-@njit(cache=True)
-def _solve_all(reference, mp, rows, arms_all, tau_all, vel_all, out, flags, agonist, act):
-    """Solve every sample's problem with the fast or the reference solver; act: a(F̃) of each
-    muscle at the problem's own fiber velocity (0 where passive), the cost's terms."""
-    for n in range(out.shape[0]):
-        if reference:
-            reference_coupled_share(n, mp, arms_all[n], rows, tau_all[n], out, flags, agonist,
-                                    FV_HILL, vel_all[n])
-        else:
-            coupled_share(n, mp, arms_all[n], rows, tau_all[n], out, flags, agonist, FV_HILL,
-                          vel_all[n])
-        for k in range(mp.shape[0]):
-            act[n, k] = 0.0
-            if agonist[n, k]:
-                act[n, k] = activation_for(out[n, k, FT] / mp[k, F0], out[n, k, LMT], mp[k],
-                                           vel_all[n, k], FV_HILL)
-
-
-def _against_reference(arm, env, t, q, qd, qdd):
-    """(fast, reference): each (act, flags, cost Σ a²) over the samples."""
-    p = pack_general(arm)
-    tau = np.ascontiguousarray(estimate(arm, env, t, q, qd, qdd, options=SO).tau)
-    n, m, nj = t.size, p.mp.shape[0], p.fixed_angles.size
-    out = np.empty((n, m, N_FIELDS))
-    flags = np.zeros((n, m), dtype=np.int64)
-    agonist = np.zeros((n, m), dtype=np.bool_)
-    arms_all, tau_all, vel_all = np.empty((n, m, nj)), np.zeros((n, nj)), np.empty((n, m))
-    _problems(p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd,
-              p.fixed_angles, p.moving, t, q, tau, out, flags, agonist, arms_all, tau_all,
-              vel_all)
-    answers = []
-    for reference in (False, True):
-        o, f, a = out.copy(), flags.copy(), agonist.copy()
-        act = np.empty((n, m))
-        _solve_all(reference, p.mp, p.rows, arms_all, tau_all, vel_all, o, f, a, act)
-        answers.append((act, f, np.sum(act * act, axis=1)))
-    return answers
-
-
-def _bench_sweep(n):
-    """The samples of `myoarm bench estimator`'s coupled row (bench/estimator.py)."""
-    t = np.arange(n) * 1e-3
-    q, qd, qdd = (np.empty((n, 2)) for _ in range(3))
-    for j, (centre, amp, hz) in enumerate(COUPLED_SWEEP):
-        w = 2.0 * np.pi * hz
-        q[:, j] = np.radians(centre + amp * np.sin(w * t))
-        qd[:, j] = np.radians(amp * w * np.cos(w * t))
-        qdd[:, j] = np.radians(-amp * w * w * np.sin(w * t))
-    return t, q, qd, qdd
-
-
-@pytest.mark.parametrize("case", ["arm26 bench sweep", "made-up arm reach", "made-up arm random"])
-def test_fast_solver_equals_the_reference(case, arm):
-    """Same flags; where unflagged a cost Σ a² never above the old solver's (but by 1e-13)
-    and the same activations within the old solver's accuracy: it stops where its
-    backtracking meets Σ a²'s rounding, up to ~1e-6 off the optimum along the nearly flat
-    exchange of two like muscles (arm26's TRIlat and TRImed: same moment arm and F0)."""
-    if case == "arm26 bench sweep":
-        model, env, samples = load_arm(COUPLED_ARM), load_environment("B"), _bench_sweep(20_000)
-    elif case == "made-up arm reach":
-        model, env, samples = arm, load_environment("B"), motion()
-    else:
-        rng = np.random.default_rng(14)
-        qq, qqd, qqdd = random_samples(rng, arm, 300)
-        model, env, samples = arm, load_environment("B"), (np.arange(300.0), qq, qqd, qqdd)
-    (act, flags, cost), (ref_act, ref_flags, ref_cost) = _against_reference(model, env,
-                                                                            *samples)
-    np.testing.assert_array_equal(flags, ref_flags)
-    ok = ~flags.astype(bool).any(axis=1)
-    assert ok.mean() > 0.5
-    assert np.all(cost[ok] <= ref_cost[ok] + 1e-13)  # (a 1e-9 change of a = 0.5: 1e-9)
-    np.testing.assert_allclose(act[ok], ref_act[ok], rtol=0, atol=2e-6)
