@@ -270,22 +270,30 @@ class Scene:
         first (offscreen: saves flipping 2.7 MB in numpy every 1280×720 frame); the mirror
         reverses the triangles' winding, so the front faces are the clockwise ones then.
         """
-        import moderngl
-
         from myoarm.host.render.layout import gl_viewport
 
         width, height = fbo.size
         lay = self.layout((width, height), hud, plots)
-        aspect = lay.scene_aspect
-        cam = camera or Camera.fit(instances.bounds, aspect)
+        cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
+        fbo.use()
+        self.ctx.viewport = (0, 0, width, height)
+        fbo.clear(*BACKGROUND, 1.0)
+        self.draw_scene(instances, cam, gl_viewport(lay.scene, height, flip_y), flip_y)
+        self.draw_overlays((width, height), lay, hud, plots, flip_y)
+        return cam
+
+    def draw_scene(self, instances: FrameInstances, cam: Camera,
+                   viewport: tuple[int, int, int, int], flip_y: bool = False) -> None:
+        """The grid, the shade and the arm into the bound framebuffer's GL `viewport`
+        (x, y from the bottom, w, h), already cleared; flip_y as in `render`."""
+        import moderngl
+
+        aspect = viewport[2] / max(viewport[3], 1)
         view_proj = cam.view_proj(aspect)
         if flip_y:
             view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ view_proj
         vp = _gl_matrix(view_proj)
-        fbo.use()
-        self.ctx.viewport = (0, 0, width, height)
-        fbo.clear(*BACKGROUND, 1.0)
-        self.ctx.viewport = viewport = gl_viewport(lay.scene, height, flip_y)
+        self.ctx.viewport = viewport
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)
         self.program["u_view_proj"].write(vp)
@@ -314,20 +322,26 @@ class Scene:
                 self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
         self.ctx.disable(moderngl.CULL_FACE)
         self.ctx.front_face = "ccw"
-        self.ctx.viewport = (0, 0, width, height)
+
+    def draw_overlays(self, size: tuple[int, int], lay, hud=None, plots=None,
+                      flip_y: bool = False) -> None:
+        """The HUD and the strip chart (`render`'s `hud`, `plots`) where the FrameLayout `lay`
+        puts them, into the bound framebuffer of `size` (w, h). Pixel-aligned quads, text and
+        lines with their own smooth edges: they need no multisampling, so the offscreen
+        renderer draws them after the resolve (host.render.offscreen)."""
+        self.ctx.viewport = (0, 0, *size)
         if hud is not None:
             if self._hud is None:
                 from myoarm.host.render.hud import Hud
 
                 self._hud = Hud(self.ctx)
-            self._hud.draw((width, height), hud, flip_y)
+            self._hud.draw(size, hud, flip_y)
         if plots is not None and lay.plots is not None:
             if self._strip is None:
                 from myoarm.host.render.strip_gl import StripChart
 
                 self._strip = StripChart(self.ctx)
-            self._strip.draw((width, height), plots, lay.plots, flip_y)
-        return cam
+            self._strip.draw(size, plots, lay.plots, flip_y)
 
 
 def render(ctx, fbo, frame_instances: FrameInstances, camera: Camera | None = None) -> Camera:

@@ -5,8 +5,9 @@ samples — as the thesis's figures 5.6–5.13 plot them, live, in the same GL p
 One panel for the activations (0 … 1) and one per joint (± a round number of N·m that holds the
 whole series, so the scale does not jump), side by side in the band the layout gives it
 (host.render.layout). Traces are thick lines built as triangles in numpy (GL core profiles draw
-1-px lines only) in pixel coordinates, row 0 at the top, one draw call; the labels are one text
-texture, uploaded when they change.
+1-px lines only) in pixel coordinates, row 0 at the top, with their own anti-aliased edges (no
+multisampling needed: smooth_line); one draw call for the panels, one for the traces; the labels
+are one text texture, uploaded when they change.
 """
 
 from __future__ import annotations
@@ -171,6 +172,18 @@ def thick_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
     return np.concatenate([corners, col], axis=1).astype(np.float32)
 
 
+def smooth_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
+    """thick_line's triangles with their own anti-aliased edges, (k·6, 8) [x, y, r, g, b, a,
+    s, e]: the strip half a pixel wider each side, s the signed distance (px) from the centre
+    line, e = width / 2 + 0.5; the fragment's coverage is clamp(e − |s|, 0, 1), what 4× MSAA
+    gives within a sample's step, drawn without multisampling."""
+    tris = thick_line(points, width + 1.0, rgba)
+    edge = 0.5 * width + 0.5
+    side = np.tile(np.array([edge, -edge, edge, edge, -edge, -edge], np.float32),
+                   tris.shape[0] // 6)
+    return np.c_[tris, side, np.full_like(side, edge)].astype(np.float32)
+
+
 def rect_triangles(rects, rgba) -> np.ndarray:
     """Triangles (n·6, 6) of filled rectangles (x, y, w, h) in one colour."""
     r = np.asarray(rects, float).reshape(-1, 4)
@@ -190,9 +203,10 @@ def _outline(rect, px: float = 1.0) -> list[tuple[float, float, float, float]]:
 class ChartLayout:
     """The triangles of one frame's chart and its labels: ((x, y), text, rgb or None)."""
 
-    triangles: np.ndarray
+    triangles: np.ndarray  # panels, frames, zero lines
     labels: tuple[tuple[tuple[int, int], str], ...]
     swatches: np.ndarray  # triangles of the coloured keys beside the labels
+    traces: np.ndarray  # smooth_line triangles (k·6, 8), drawn over the panels
 
 
 def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
@@ -232,13 +246,14 @@ def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
                    for k, n in enumerate(s.muscle_names)])
     area = plot_area(panels[0], line * lines)
     n_pts = int(area[2])
+    traces = []
     for level in (0.5,):
-        tris.append(rect_triangles([(area[0], area[1] + area[3] * (1 - level), area[2], 1)],
-                                   ZERO_COLOUR))
+        tris.append(rect_triangles([(area[0], _row(area[1] + area[3] * (1 - level)), area[2],
+                                     1)], ZERO_COLOUR))
     for k in range(s.activation.shape[1]):
         pts = trace_points(s.t, s.activation[:, k], plot.now, plot.span_s, area, 0.0, 1.0,
                            n_pts)
-        tris.append(thick_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
+        traces.append(smooth_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
     # per joint: ID torque and servo torque, ± the joint's range
     for j, name in enumerate(s.joint_names):
         panel = panels[1 + j]
@@ -246,17 +261,23 @@ def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
         entries = [("ID", ID_COLOUR)] + ([("servo", SERVO_COLOUR)]
                                          if s.servo_torque is not None else [])
         area = plot_area(panel, line * title(panel, f"τ {name} ±{r:g} N·m", entries))
-        tris.append(rect_triangles([(area[0], area[1] + 0.5 * area[3], area[2], 1)],
+        tris.append(rect_triangles([(area[0], _row(area[1] + 0.5 * area[3]), area[2], 1)],
                                    ZERO_COLOUR))
         if s.servo_torque is not None:
             pts = trace_points(s.t, s.servo_torque[:, j], plot.now, plot.span_s, area, -r, r,
                                n_pts)
-            tris.append(thick_line(pts, width, (*SERVO_COLOUR, 1.0)))
+            traces.append(smooth_line(pts, width, (*SERVO_COLOUR, 1.0)))
         pts = trace_points(s.t, s.torque[:, j], plot.now, plot.span_s, area, -r, r, n_pts)
-        tris.append(thick_line(pts, width, (*ID_COLOUR, 1.0)))
+        traces.append(smooth_line(pts, width, (*ID_COLOUR, 1.0)))
     swatches = [rect_triangles([k], (*rgb, 1.0)) for k, rgb in keys]
     return ChartLayout(np.concatenate(tris), tuple(labels),
-                       np.concatenate(swatches) if swatches else np.zeros((0, 6), np.float32))
+                       np.concatenate(swatches) if swatches else np.zeros((0, 6), np.float32),
+                       np.concatenate(traces) if traces else np.zeros((0, 8), np.float32))
+
+
+def _row(y: float) -> float:
+    """A 1-px line's top edge on a whole pixel row: one crisp row, not two half-covered."""
+    return float(np.floor(y + 0.5))
 
 
 def labels_image(labels, size: tuple[int, int], origin, font_size: int) -> np.ndarray:

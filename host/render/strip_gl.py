@@ -1,5 +1,6 @@
 """The strip chart's GL resources in one context (host.render.strip_chart builds what it draws):
-one vertex buffer of pixel-space triangles (panels, traces, keys) and one label texture."""
+one vertex buffer of pixel-space triangles (panels, keys), one of the smooth-edged traces and one
+label texture."""
 
 from __future__ import annotations
 
@@ -7,6 +8,34 @@ import numpy as np
 
 from myoarm.host.render.hud import COLOUR_FRAGMENT, PIXEL_VERTEX, TEX_FRAGMENT, TEX_VERTEX
 from myoarm.host.render.strip_chart import PlotState, chart_layout, labels_image
+
+_LINE_VERTEX = """
+#version 330
+uniform vec2 u_size;
+uniform float u_flip;
+in vec2 in_pos;
+in vec4 in_colour;
+in vec2 in_edge;
+out vec4 v_colour;
+out vec2 v_edge;
+void main() {
+    gl_Position = vec4(2.0 * in_pos.x / u_size.x - 1.0,
+                       u_flip * (1.0 - 2.0 * in_pos.y / u_size.y), 0, 1);
+    v_colour = in_colour;
+    v_edge = in_edge;
+}
+"""
+
+_LINE_FRAGMENT = """
+#version 330
+in vec4 v_colour;
+in vec2 v_edge;  // signed distance from the centre line (px), half width + 0.5
+out vec4 f_colour;
+void main() {
+    // the pixel's covered fraction across the line (strip_chart.smooth_line)
+    f_colour = vec4(v_colour.rgb, v_colour.a * clamp(v_edge.y - abs(v_edge.x), 0.0, 1.0));
+}
+"""
 
 
 class StripChart:
@@ -18,6 +47,11 @@ class StripChart:
         self.tex_program = ctx.program(vertex_shader=TEX_VERTEX, fragment_shader=TEX_FRAGMENT)
         self._vbo = ctx.buffer(reserve=6 * 4 * 6 * 4096)
         self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f 4f", "in_pos", "in_colour")])
+        self.line_program = ctx.program(vertex_shader=_LINE_VERTEX,
+                                        fragment_shader=_LINE_FRAGMENT)
+        self._lines = ctx.buffer(reserve=6 * 4 * 8 * 4096)
+        self._lines_vao = ctx.vertex_array(self.line_program, [
+            (self._lines, "2f 4f 2f", "in_pos", "in_colour", "in_edge")])
         self._quad = ctx.buffer(reserve=6 * 4 * 4)
         self._quad_vao = ctx.vertex_array(self.tex_program, [(self._quad, "2f 2f", "in_pos",
                                                               "in_uv")])
@@ -64,6 +98,14 @@ class StripChart:
             self.program["u_size"].value = u_size
             self.program["u_flip"].value = flip
             self._vao.render(moderngl.TRIANGLES, vertices=tris.shape[0])
+            if chart.traces.shape[0]:
+                data = chart.traces.tobytes()
+                if len(data) > self._lines.size:
+                    self._lines.orphan(len(data))
+                self._lines.write(data)
+                self.line_program["u_size"].value = u_size
+                self.line_program["u_flip"].value = flip
+                self._lines_vao.render(moderngl.TRIANGLES, vertices=chart.traces.shape[0])
             texture = self._labels(chart.labels, rect, fs)
             quad = np.array([[x, y, 0, 0], [x + w, y, 1, 0], [x + w, y + h, 1, 1],
                              [x, y, 0, 0], [x + w, y + h, 1, 1], [x, y + h, 0, 1]],
