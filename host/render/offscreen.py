@@ -54,14 +54,14 @@ class OffscreenRenderer:
         self.width, self.height, self.samples = int(width), int(height), samples
         self.ctx = create_context()
         size = (self.width, self.height)
-        # the image: single-sampled; with MSAA only the scene is drawn multisampled, into its
-        # own target the size of the scene's viewport (_Multisampled), and resolved into this
+        # the image: single-sampled; with MSAA the scene is drawn multisampled elsewhere and
+        # resolved into it (host.render.msaa)
         self.fbo = self.ctx.framebuffer(
             color_attachments=[self.ctx.renderbuffer(size, 4)],
             depth_attachment=self.ctx.depth_renderbuffer(size) if samples == 0 else None,
         )
         self.scene = Scene(self.ctx)
-        self._msaa: _Multisampled | None = None
+        self._msaa = None  # host.render.msaa.MultisampledScene, made on first use
 
     def camera(self, instances: FrameInstances, hud=None, plots=None) -> Camera:
         """The default camera for these instances in the scene's part of this image (beside
@@ -84,39 +84,18 @@ class OffscreenRenderer:
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
 
     def _render_multisampled(self, instances, camera, hud, plots) -> None:
-        """Scene.render's picture, with only the scene multisampled: on llvmpipe every pixel
-        of a 4× target costs four in the clear, the fill and the resolve, and the HUD, the
-        legend and the strip chart (pixel-aligned quads, text, lines with smooth edges) look
-        the same drawn single-sampled after the resolve."""
+        """Scene.render's picture with the scene multisampled (host.render.msaa: the 4×
+        samples only where the arm is); the HUD, the legend and the strip chart (pixel-aligned
+        quads, text, lines with smooth edges) look the same drawn single-sampled."""
         from myoarm.host.render.layout import gl_viewport
-        from myoarm.host.render.scene import BACKGROUND
+        from myoarm.host.render.msaa import MultisampledScene
 
         size = (self.width, self.height)
         lay = self.scene.layout(size, hud, plots)
-        x, y, w, h = lay.scene
-        if self._msaa is None or self._msaa.size != (w, h):
-            if self._msaa is not None:
-                self._msaa.release()
-            self._msaa = _Multisampled(self.ctx, (w, h), self.samples)
-        ms = self._msaa
+        if self._msaa is None:
+            self._msaa = MultisampledScene(self.ctx, self.scene, self.samples)
         cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
-        ms.fbo.use()
-        self.ctx.viewport = (0, 0, w, h)
-        ms.fbo.clear(*BACKGROUND, 1.0)
-        self.scene.draw_scene(instances, cam, (0, 0, w, h), flip_y=True)
-        whole = (w, h) == size
-        if not whole:
-            self.fbo.use()
-            self.ctx.viewport = (0, 0, *size)
-            self.fbo.clear(*BACKGROUND, 1.0)
-        # flipped, the scene's top row is GL row 0: at the image's origin a blit resolves it
-        # in place; beside the HUD it is resolved, then drawn where the layout puts it
-        if x == 0:
-            self.ctx.copy_framebuffer(self.fbo, ms.fbo)
-        else:
-            self.ctx.copy_framebuffer(ms.resolved, ms.fbo)
-            self.fbo.use()
-            ms.paste(gl_viewport(lay.scene, self.height, True))
+        self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam)
         self.fbo.use()
         self.scene.draw_overlays(size, lay, hud, plots, flip_y=True)
 
@@ -139,50 +118,3 @@ class OffscreenRenderer:
     def __exit__(self, *exc) -> None:
         self.release()
 
-
-_PASTE_VERTEX = """
-#version 330
-in vec2 in_pos;
-out vec2 v_uv;
-void main() { gl_Position = vec4(in_pos, 0.0, 1.0); v_uv = 0.5 * (in_pos + 1.0); }
-"""
-
-_PASTE_FRAGMENT = """
-#version 330
-uniform sampler2D u_scene;
-in vec2 v_uv;
-out vec4 f_colour;
-void main() { f_colour = texture(u_scene, v_uv); }
-"""
-
-
-class _Multisampled:
-    """The scene's multisampled target of `size` (w, h) and the texture it resolves into;
-    `paste` draws that texture 1:1 into a viewport of the bound framebuffer."""
-
-    def __init__(self, ctx, size: tuple[int, int], samples: int):
-        self.ctx, self.size = ctx, size
-        self._colour = ctx.renderbuffer(size, 4, samples=samples)
-        self._depth = ctx.depth_renderbuffer(size, samples=samples)
-        self.fbo = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
-        self.texture = ctx.texture(size, 4)
-        self.texture.filter = (ctx.NEAREST, ctx.NEAREST)  # texel = pixel: no filtering
-        self.resolved = ctx.framebuffer(color_attachments=[self.texture])
-        self.program = ctx.program(vertex_shader=_PASTE_VERTEX, fragment_shader=_PASTE_FRAGMENT)
-        corners = np.array([-1, -1, 1, -1, 1, 1, -1, -1, 1, 1, -1, 1], dtype=np.float32)
-        self._vbo = ctx.buffer(corners.tobytes())
-        self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f", "in_pos")])
-
-    def paste(self, viewport: tuple[int, int, int, int]) -> None:
-        import moderngl
-
-        self.ctx.viewport = viewport
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        self.texture.use(0)
-        self.program["u_scene"].value = 0
-        self._vao.render(moderngl.TRIANGLES)
-
-    def release(self) -> None:
-        for obj in (self._vao, self._vbo, self.program, self.resolved, self.texture, self.fbo,
-                    self._colour, self._depth):
-            obj.release()

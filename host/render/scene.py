@@ -9,6 +9,7 @@ into any framebuffer (offscreen or a window).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -182,8 +183,11 @@ class Camera:
         return look_at(self.eye, self.target)
 
     def view_proj(self, aspect: float) -> np.ndarray:
-        return perspective(self.fov_y, aspect, 0.02 * self.distance, 10.0 * self.distance) \
-            @ self.view()
+        """The (4, 4) view-projection, read-only (cached: a frame asks several times)."""
+        try:
+            return _view_proj(self, float(aspect))
+        except TypeError:  # a target given as an array: unhashable, computed each time
+            return _view_proj.__wrapped__(self, float(aspect))
 
     def project(self, points, width: int, height: int) -> np.ndarray:
         """World points (…, 3) → pixel (column, row) in an image whose row 0 is the top."""
@@ -204,6 +208,13 @@ class Camera:
         side = side / n if n > 0 else np.zeros(3)
         w = d + 0.35 * np.array([0.0, 0.0, 1.0]) - 0.25 * side
         return w / np.linalg.norm(w)
+
+
+@functools.lru_cache(maxsize=8)
+def _view_proj(cam: Camera, aspect: float) -> np.ndarray:
+    m = perspective(cam.fov_y, aspect, 0.02 * cam.distance, 10.0 * cam.distance) @ cam.view()
+    m.setflags(write=False)
+    return m
 
 
 def _gl_matrix(m: np.ndarray) -> bytes:
@@ -286,12 +297,34 @@ class Scene:
                    viewport: tuple[int, int, int, int], flip_y: bool = False) -> None:
         """The grid, the shade and the arm into the bound framebuffer's GL `viewport`
         (x, y from the bottom, w, h), already cleared; flip_y as in `render`."""
+        vp = self.set_view(cam, viewport, flip_y)
+        self.draw_grid()
+        self.draw_shade(vp, instances)
+        self.draw_arm(instances, flip_y)
+
+    def set_view(self, cam: Camera, viewport: tuple[int, int, int, int], flip_y: bool = False,
+                 window: tuple[int, int, int, int] | None = None) -> bytes:
+        """Set the camera's uniforms and the GL viewport for drawing into `viewport` (x, y from
+        the bottom, w, h); returns the view-projection as GL bytes. `window` (x, y relative to
+        the viewport's origin, w, h; whole pixels): draw only that part of it, at the bound
+        framebuffer's origin — the same pixels, the same samples, in a smaller target."""
         import moderngl
 
-        aspect = viewport[2] / max(viewport[3], 1)
-        view_proj = cam.view_proj(aspect)
+        vx, vy, vw, vh = viewport
+        view_proj = cam.view_proj(vw / max(vh, 1))
         if flip_y:
             view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ view_proj
+        # the hatches' origin (the scene's top-left corner) in the target's pixels
+        origin = np.array([vx, vy if flip_y else vy + vh], dtype=float)
+        if window is not None:
+            wx, wy, ww, wh = window
+            # normalised device x of the viewport, (ndc + 1) · vw / 2 − wx pixels, in the window
+            sx, sy = vw / ww, vh / wh
+            view_proj = np.array([[sx, 0, 0, sx - 2.0 * wx / ww - 1.0],
+                                  [0, sy, 0, sy - 2.0 * wy / wh - 1.0],
+                                  [0, 0, 1, 0], [0, 0, 0, 1]]) @ view_proj
+            origin -= (vx + wx, vy + wy)
+            viewport = (0, 0, ww, wh)
         vp = _gl_matrix(view_proj)
         self.ctx.viewport = viewport
         self.ctx.enable(moderngl.DEPTH_TEST)
@@ -299,13 +332,24 @@ class Scene:
         self.program["u_view_proj"].write(vp)
         self.program["u_light"].value = tuple(float(x) for x in cam.light())
         self.program["u_ambient"].value = AMBIENT
-        vx, vy, _, vh = viewport
-        self.program["u_origin"].value = (float(vx), float(vy) if flip_y else float(vy + vh),
+        self.program["u_origin"].value = (float(origin[0]), float(origin[1]),
                                           1.0 if flip_y else -1.0)
         self.line_program["u_view_proj"].write(vp)
         self.line_program["u_colour"].value = GRID_COLOUR
+        return vp
+
+    def draw_grid(self) -> None:
+        import moderngl
+
         self._grid.render(moderngl.LINES)
+
+    def draw_shade(self, vp: bytes, instances: FrameInstances) -> None:
         self._shade.draw(vp, instances.spheres)
+
+    def draw_arm(self, instances: FrameInstances, flip_y: bool = False) -> None:
+        """The arm's instances (after set_view)."""
+        import moderngl
+
         # closed meshes wound counter-clockwise outwards, instance matrices without mirroring:
         # back faces are never seen, and llvmpipe shades every fragment it is given
         self.ctx.enable(moderngl.CULL_FACE)

@@ -156,20 +156,28 @@ def trace_points(t, values, now: float, span_s: float, area, lo: float, hi: floa
 def thick_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
     """Triangles (k·6, 6) [x, y, r, g, b, a] of a polyline `width` px thick; a segment with a NaN
     end is left out."""
+    return _strip(points, width, rgba, 6)
+
+
+def _strip(points, width: float, rgba, columns: int) -> np.ndarray:
+    """thick_line's triangles in a float32 array of `columns` (≥ 6) columns, the rest zero."""
     p = np.asarray(points, float)
     if p.shape[0] < 2:
-        return np.zeros((0, 6), np.float32)
+        return np.zeros((0, columns), np.float32)
     a, b = p[:-1], p[1:]
     ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
     a, b = a[ok], b[ok]
     d = b - a
-    length = np.linalg.norm(d, axis=1, keepdims=True)
-    normal = np.where(length > 0, np.c_[-d[:, 1], d[:, 0]] / np.maximum(length, 1e-9),
-                      [[0.0, 1.0]]) * (0.5 * width)
-    corners = np.stack([a + normal, a - normal, b + normal, b + normal, a - normal, b - normal],
-                       axis=1).reshape(-1, 2)
-    col = np.broadcast_to(np.asarray(rgba, float), (corners.shape[0], 4))
-    return np.concatenate([corners, col], axis=1).astype(np.float32)
+    length = np.hypot(d[:, 0], d[:, 1])
+    normal = np.empty_like(d)
+    normal[:, 0], normal[:, 1] = -d[:, 1], d[:, 0]
+    normal *= (0.5 * width / np.maximum(length, 1e-9))[:, None]
+    normal[length <= 0] = (0.0, 0.5 * width)
+    out = np.zeros((a.shape[0], 6, columns), np.float32)
+    for k, (end, sign) in enumerate(((a, 1), (a, -1), (b, 1), (b, 1), (a, -1), (b, -1))):
+        out[:, k, :2] = end + sign * normal
+    out[:, :, 2:6] = rgba
+    return out.reshape(-1, columns)
 
 
 def smooth_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
@@ -177,21 +185,22 @@ def smooth_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
     s, e]: the strip half a pixel wider each side, s the signed distance (px) from the centre
     line, e = width / 2 + 0.5; the fragment's coverage is clamp(e − |s|, 0, 1), what 4× MSAA
     gives within a sample's step, drawn without multisampling."""
-    tris = thick_line(points, width + 1.0, rgba)
+    tris = _strip(points, width + 1.0, rgba, 8).reshape(-1, 6, 8)
     edge = 0.5 * width + 0.5
-    side = np.tile(np.array([edge, -edge, edge, edge, -edge, -edge], np.float32),
-                   tris.shape[0] // 6)
-    return np.c_[tris, side, np.full_like(side, edge)].astype(np.float32)
+    tris[:, :, 6] = (edge, -edge, edge, edge, -edge, -edge)  # the corners' sides, as in _strip
+    tris[:, :, 7] = edge
+    return tris.reshape(-1, 8)
 
 
 def rect_triangles(rects, rgba) -> np.ndarray:
     """Triangles (n·6, 6) of filled rectangles (x, y, w, h) in one colour."""
     r = np.asarray(rects, float).reshape(-1, 4)
     x0, y0, x1, y1 = r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]
-    corners = np.stack([np.c_[x0, y0], np.c_[x1, y0], np.c_[x1, y1], np.c_[x0, y0],
-                        np.c_[x1, y1], np.c_[x0, y1]], axis=1).reshape(-1, 2)
-    col = np.broadcast_to(np.asarray(rgba, float), (corners.shape[0], 4))
-    return np.concatenate([corners, col], axis=1).astype(np.float32)
+    out = np.empty((r.shape[0], 6, 6), np.float32)
+    for k, (x, y) in enumerate(((x0, y0), (x1, y0), (x1, y1), (x0, y0), (x1, y1), (x0, y1))):
+        out[:, k, 0], out[:, k, 1] = x, y
+    out[:, :, 2:] = rgba
+    return out.reshape(-1, 6)
 
 
 def _outline(rect, px: float = 1.0) -> list[tuple[float, float, float, float]]:
@@ -217,9 +226,8 @@ def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
     line = font_size + 4
     width = max(2.0, font_size / 6.0)
     panels = panel_rects(rect, len(s.joint_names))
-    tris = [rect_triangles(panels, PANEL_COLOUR)]
-    for p in panels:
-        tris.append(rect_triangles(_outline(p), FRAME_COLOUR))
+    tris = [rect_triangles(panels, PANEL_COLOUR),
+            rect_triangles([side for p in panels for side in _outline(p)], FRAME_COLOUR)]
     labels: list[tuple[tuple[int, int], str]] = []
     keys = []
 

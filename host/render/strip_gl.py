@@ -57,20 +57,23 @@ class StripChart:
                                                               "in_uv")])
         self._texture = None
         self._key = None
+        self._box = None
 
     def _labels(self, labels, rect, fs: int):
-        size = (int(rect[2]), int(rect[3]))
-        key = (labels, size, fs)
+        """The labels' texture and where it goes (x, y, w, h): only their box (the panels'
+        title lines), not the whole band, so the blended quad covers only text."""
+        key = (labels, tuple(rect), fs)
         if key != self._key:
-            image = labels_image(labels, size, rect[:2], fs)
-            if self._texture is None or self._texture.size != size:
+            self._box = box = _label_box(labels, rect, fs)
+            image = labels_image(labels, box[2:], box[:2], fs)
+            if self._texture is None or self._texture.size != box[2:]:
                 if self._texture is not None:
                     self._texture.release()
-                self._texture = self.ctx.texture(size, 4)
+                self._texture = self.ctx.texture(box[2:], 4)
                 self._texture.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
             self._texture.write(np.ascontiguousarray(image).tobytes())
             self._key = key
-        return self._texture
+        return self._texture, self._box
 
     def draw(self, size: tuple[int, int], plot: PlotState, rect, flip_y: bool = False) -> None:
         """Draw `plot` into `rect` (x, y, w, h, row 0 at the top) of the bound framebuffer of
@@ -97,7 +100,9 @@ class StripChart:
             self._vbo.write(data)
             self.program["u_size"].value = u_size
             self.program["u_flip"].value = flip
+            ctx.disable(moderngl.BLEND)  # panels, frames and keys are opaque
             self._vao.render(moderngl.TRIANGLES, vertices=tris.shape[0])
+            ctx.enable(moderngl.BLEND)
             if chart.traces.shape[0]:
                 data = chart.traces.tobytes()
                 if len(data) > self._lines.size:
@@ -106,7 +111,7 @@ class StripChart:
                 self.line_program["u_size"].value = u_size
                 self.line_program["u_flip"].value = flip
                 self._lines_vao.render(moderngl.TRIANGLES, vertices=chart.traces.shape[0])
-            texture = self._labels(chart.labels, rect, fs)
+            texture, (x, y, w, h) = self._labels(chart.labels, rect, fs)
             quad = np.array([[x, y, 0, 0], [x + w, y, 1, 0], [x + w, y + h, 1, 1],
                              [x, y, 0, 0], [x + w, y + h, 1, 1], [x, y + h, 0, 1]],
                             dtype=np.float32)
@@ -121,3 +126,19 @@ class StripChart:
             ctx.disable(moderngl.BLEND)
             ctx.enable(moderngl.DEPTH_TEST)
 
+
+
+def _label_box(labels, rect, fs: int) -> tuple[int, int, int, int]:
+    """The box (x, y, w, h) round every label's line image, inside `rect`; a pixel when there
+    are none."""
+    from myoarm.host.render.text import _line_image
+
+    x, y, w, h = (int(v) for v in rect)
+    if not labels:
+        return (x, y, 1, 1)
+    parts = [(lx, ly, _line_image(text, fs).shape) for (lx, ly), text in labels]
+    x0 = max(x, min(lx for lx, _, _ in parts))
+    y0 = max(y, min(ly for _, ly, _ in parts))
+    x1 = min(x + w, max(lx + shape[1] for lx, _, shape in parts))
+    y1 = min(y + h, max(ly + shape[0] for _, ly, shape in parts))
+    return (x0, y0, max(1, x1 - x0), max(1, y1 - y0))

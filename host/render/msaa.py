@@ -1,0 +1,192 @@
+"""Multisampled offscreen frames that pay the 4× samples only where the arm is.
+
+On llvmpipe every pixel of a 4× target costs four in the clear, the fill and the resolve, and
+most of the scene's pixels are ground. So the ground (background and grid, multisampled) is
+drawn once per camera into `base`; each frame copies it, draws the contact shade over it
+single-sampled (a smooth disc), and only the arm is drawn multisampled, into a target the size
+of its box on screen (`screen_box`), on transparent black. Resolved, that target holds the
+arm premultiplied by its coverage, and blended ONE, ONE_MINUS_SRC_ALPHA over the frame it gives
+the multisampled picture's edges. The grid is drawn into the arm's target too, depth only:
+where a grid line lies in front of the arm (parts below the ground) the arm's samples stay
+empty and the line in `base` shows through.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from myoarm.host.render.geometry import FrameInstances
+from myoarm.host.render.scene import BACKGROUND, Camera, Scene
+
+QUANTUM = 64  # px: the arm's target grows in these steps, so a few sizes serve a whole motion
+MARGIN_PX = 2  # px round the box: sample positions and rounding
+MAX_TARGETS = 12  # arm targets kept (one per size met)
+
+_PASTE_VERTEX = """
+#version 330
+in vec2 in_pos;
+out vec2 v_uv;
+void main() { gl_Position = vec4(in_pos, 0.0, 1.0); v_uv = 0.5 * (in_pos + 1.0); }
+"""
+
+_PASTE_FRAGMENT = """
+#version 330
+uniform sampler2D u_image;
+in vec2 v_uv;
+out vec4 f_colour;
+void main() { f_colour = texture(u_image, v_uv); }
+"""
+
+
+def primitive_boxes(instances: FrameInstances) -> np.ndarray:
+    """World boxes (n, 2, 3) holding every cylinder (unit mesh: radius 1, z ±0.5) and sphere
+    (unit) of `instances`: per axis a cylinder reaches half its axis column plus its caps'
+    radius across, a spheroid the length of its matrix row."""
+    cyl = np.asarray(instances.cylinders, dtype=float).reshape(-1, 4, 4)
+    sph = np.asarray(instances.spheres, dtype=float).reshape(-1, 4, 4)
+    half_c = 0.5 * np.abs(cyl[:, :3, 2]) + np.hypot(cyl[:, :3, 0], cyl[:, :3, 1])
+    half_s = np.linalg.norm(sph[:, :3, :3], axis=-1)
+    centre = np.concatenate([cyl[:, :3, 3], sph[:, :3, 3]])
+    half = np.concatenate([half_c, half_s])
+    return np.stack([centre - half, centre + half], axis=1)
+
+
+def screen_box(instances: FrameInstances, view_proj: np.ndarray,
+               size: tuple[int, int]) -> tuple[int, int, int, int] | None:
+    """The pixels (x0, y0, x1, y1) of a viewport of `size` (w, h) that the instances can cover
+    under `view_proj` (rows as in GL: whatever y the matrix gives), widened by MARGIN_PX and
+    clipped to the viewport; None if nothing is in view; the whole viewport if a box reaches
+    behind the camera."""
+    boxes = primitive_boxes(instances)
+    if not boxes.shape[0]:
+        return None
+    w, h = size
+    corner = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
+    pts = np.where(corner[None] == 0, boxes[:, None, 0], boxes[:, None, 1]).reshape(-1, 3)
+    clip = pts @ view_proj[:, :3].T + view_proj[:, 3]
+    if (clip[:, 3] <= 1e-9).any():
+        return (0, 0, w, h)
+    ndc = clip[:, :2] / clip[:, 3:4]
+    px = (ndc + 1.0) * 0.5 * np.array([w, h])
+    x0, y0 = np.floor(px.min(axis=0)).astype(int) - MARGIN_PX
+    x1, y1 = np.ceil(px.max(axis=0)).astype(int) + MARGIN_PX
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+def target_window(box: tuple[int, int, int, int], size: tuple[int, int]
+                  ) -> tuple[int, int, int, int]:
+    """The arm target's part of a viewport of `size` (x, y, w, h): `box` grown to whole
+    QUANTUM steps (at most the viewport), moved back inside the viewport where it sticks out."""
+    x0, y0, x1, y1 = box
+    w = min(size[0], -(-(x1 - x0) // QUANTUM) * QUANTUM)
+    h = min(size[1], -(-(y1 - y0) // QUANTUM) * QUANTUM)
+    return (min(x0, size[0] - w), min(y0, size[1] - h), w, h)
+
+
+class _Target:
+    """A multisampled colour + depth target of `size` and the texture it resolves into."""
+
+    def __init__(self, ctx, size: tuple[int, int], samples: int):
+        self._colour = ctx.renderbuffer(size, 4, samples=samples)
+        self._depth = ctx.depth_renderbuffer(size, samples=samples)
+        self.fbo = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
+        self.texture = ctx.texture(size, 4)
+        self.texture.filter = (ctx.NEAREST, ctx.NEAREST)  # texel = pixel: no filtering
+        self.resolved = ctx.framebuffer(color_attachments=[self.texture])
+
+    def release(self) -> None:
+        for obj in (self.resolved, self.texture, self.fbo, self._colour, self._depth):
+            obj.release()
+
+
+class MultisampledScene:
+    """Draws the scene of one OffscreenRenderer multisampled (`samples`) into its image fbo."""
+
+    def __init__(self, ctx, scene: Scene, samples: int):
+        self.ctx, self.scene, self.samples = ctx, scene, samples
+        self._base = None  # (key, fbo, renderbuffer): the ground of one camera and layout
+        self._targets: dict[tuple[int, int], _Target] = {}
+        self.program = ctx.program(vertex_shader=_PASTE_VERTEX, fragment_shader=_PASTE_FRAGMENT)
+        corners = np.array([-1, -1, 1, -1, 1, 1, -1, -1, 1, 1, -1, 1], dtype=np.float32)
+        self._vbo = ctx.buffer(corners.tobytes())
+        self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f", "in_pos")])
+
+    def draw(self, image, viewport: tuple[int, int, int, int], instances: FrameInstances,
+             cam: Camera) -> None:
+        """Background, grid, shade and arm into the fbo `image` (single-sampled), the scene in
+        its GL `viewport`, drawn upside down (Scene.render's flip_y)."""
+        import moderngl
+
+        ctx, scene = self.ctx, self.scene
+        ctx.copy_framebuffer(image, self._ground(image.size, viewport, cam))
+        image.use()
+        vp = scene.set_view(cam, viewport, flip_y=True)
+        scene.draw_shade(vp, instances)
+        view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ cam.view_proj(viewport[2] / viewport[3])
+        box = screen_box(instances, view_proj, viewport[2:])
+        if box is None:
+            return
+        window = target_window(box, viewport[2:])
+        target = self._target(window[2:])
+        target.fbo.use()
+        ctx.viewport = (0, 0, *window[2:])
+        target.fbo.clear(0.0, 0.0, 0.0, 0.0, 1.0)
+        scene.set_view(cam, viewport, flip_y=True, window=window)
+        target.fbo.color_mask = (False, False, False, False)  # the grid's depth only
+        target.fbo.use()  # moderngl sets the mask when the fbo is bound
+        scene.draw_grid()
+        target.fbo.color_mask = (True, True, True, True)
+        target.fbo.use()
+        scene.draw_arm(instances, flip_y=True)
+        ctx.copy_framebuffer(target.resolved, target.fbo)
+        image.use()
+        ctx.viewport = (viewport[0] + window[0], viewport[1] + window[1], *window[2:])
+        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA  # premultiplied
+        target.texture.use(0)
+        self.program["u_image"].value = 0
+        self._vao.render(moderngl.TRIANGLES)
+        ctx.disable(moderngl.BLEND)
+        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        ctx.enable(moderngl.DEPTH_TEST)
+
+    def _ground(self, size, viewport, cam: Camera):
+        """The image with the background and, in `viewport`, the grid (multisampled, resolved):
+        made once per camera, size and viewport."""
+        key = (tuple(size), tuple(viewport), cam)
+        if self._base is not None and self._base[0] == key:
+            return self._base[1]
+        if self._base is not None:
+            for obj in self._base[1:]:
+                obj.release()
+        ctx = self.ctx
+        colour = ctx.renderbuffer(size, 4, samples=self.samples)
+        depth = ctx.depth_renderbuffer(size, samples=self.samples)
+        drawn = ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
+        drawn.use()
+        ctx.viewport = (0, 0, *size)
+        drawn.clear(*BACKGROUND, 1.0)
+        self.scene.set_view(cam, viewport, flip_y=True)
+        self.scene.draw_grid()
+        rb = ctx.renderbuffer(size, 4)
+        base = ctx.framebuffer(color_attachments=[rb])
+        ctx.copy_framebuffer(base, drawn)
+        for obj in (drawn, colour, depth):
+            obj.release()
+        self._base = (key, base, rb)
+        return base
+
+    def _target(self, size: tuple[int, int]) -> _Target:
+        size = (int(size[0]), int(size[1]))
+        if size not in self._targets:
+            if len(self._targets) >= MAX_TARGETS:
+                self.release_targets()
+            self._targets[size] = _Target(self.ctx, size, self.samples)
+        return self._targets[size]
+
+    def release_targets(self) -> None:
+        for target in self._targets.values():
+            target.release()
+        self._targets.clear()
