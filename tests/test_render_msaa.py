@@ -1,0 +1,94 @@
+"""Multisampled offscreen frames (host.render.msaa): the arm drawn multisampled in its own box
+and composited over the ground gives the picture of the whole frame drawn multisampled."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from myoarm.host.config import DEFAULT_MOTION, load_environment, load_motion
+from myoarm.host.dynamics.motion import cosine_motion, sample_times
+from myoarm.host.muscles.estimator import estimate
+from myoarm.host.render.geometry import build_instances
+from myoarm.host.render.hud import HudState
+from myoarm.host.render.msaa import QUANTUM, screen_box, target_window
+from myoarm.host.render.offscreen import OffscreenRenderer
+from myoarm.host.render.scene import BACKGROUND, Camera
+
+SIZE = (640, 360)
+
+
+@pytest.fixture(scope="module")
+def poses(arm):
+    motion = load_motion(DEFAULT_MOTION, arm)
+    t = sample_times(motion.duration, 4.0)
+    q, qd, qdd = cosine_motion(motion, t)
+    s = estimate(arm, load_environment("C"), t, q, qd, qdd)
+    return build_instances(arm, s.q, s.fiber_length, s.activation)
+
+
+def _hud(arm) -> HudState:
+    return HudState(t=1.0, source="computed", env="C",
+                    muscle_names=tuple(m.name for m in arm.muscles),
+                    activation=np.linspace(0.0, 1.0, len(arm.muscles)),
+                    joint_names=tuple(arm.joint_names), torque=np.zeros(len(arm.joint_names)))
+
+
+def _whole_frame_multisampled(renderer: OffscreenRenderer, inst, cam, hud) -> np.ndarray:
+    """The reference: every pass of Scene.render into one 4× target of the image's size."""
+    ctx, (w, h) = renderer.ctx, SIZE
+    with ctx:
+        ms = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4, samples=4)],
+                             depth_attachment=ctx.depth_renderbuffer((w, h), samples=4))
+        out = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4)])
+        renderer.scene.render(ms, inst, cam, hud, flip_y=True)
+        ctx.copy_framebuffer(out, ms)
+        raw = out.read(components=3, alignment=1)
+    return np.frombuffer(raw, np.uint8).reshape(h, w, 3)
+
+
+def test_the_arm_in_its_box_gives_the_whole_frame_multisampled(arm, poses):
+    hud = _hud(arm)
+    with OffscreenRenderer(*SIZE, samples=4) as renderer:
+        lay = renderer.scene.layout(SIZE, hud)
+        assert lay.scene[0] > 0  # the scene beside the HUD: its box is offset twice
+        fit = renderer.camera(poses, hud)
+        turned = dataclasses.replace(fit, azimuth=0.5, elevation=0.3)  # a new ground
+        for n, cam in ((0, fit), (len(poses.spheres) // 2, fit), (len(poses.spheres) - 1, turned)):
+            inst = poses.frame(n)
+            image = renderer.frame(inst, cam, hud).astype(int)
+            want = _whole_frame_multisampled(renderer, inst, cam, hud).astype(int)
+            arm_px = (np.abs(want - np.round(np.asarray(BACKGROUND) * 255)).sum(-1) > 60)
+            assert arm_px.mean() > 0.02  # the arm and the HUD are there to compare
+            diff = np.abs(image - want).sum(axis=-1)
+            # the same picture but for ~170 pixels: where a grid line crosses the arm below
+            # the ground its edge blends with the ground instead, and a bar's fill ends on a
+            # whole pixel (the HUD is drawn single-sampled); the arm drawn one pixel off its
+            # box differs in ~2000, along the whole outline
+            assert (diff > 30).mean() < 2e-3, ((diff > 30).sum(), n)
+            assert diff.mean() < 0.5, (diff.mean(), n)
+
+
+def test_the_box_holds_every_primitive_and_the_window_stays_in_the_viewport(poses):
+    size = (500, 300)
+    cam = Camera.fit(poses.bounds, size[0] / size[1])
+    view_proj = cam.view_proj(size[0] / size[1])
+    inst = poses.frame(3)
+    box = screen_box(inst, view_proj, size)
+    assert box is not None
+    x0, y0, x1, y1 = box
+    centres = np.concatenate([inst.cylinders[:, :3, 3], inst.spheres[:, :3, 3]])
+    clip = centres @ view_proj[:, :3].T + view_proj[:, 3]
+    px = (clip[:, :2] / clip[:, 3:] + 1.0) * 0.5 * np.array(size)
+    assert (px[:, 0] >= x0).all() and (px[:, 0] <= x1).all()
+    assert (px[:, 1] >= y0).all() and (px[:, 1] <= y1).all()
+    assert (x1 - x0) * (y1 - y0) < 0.8 * size[0] * size[1]  # not the whole viewport
+    for box in [(10, 20, 75, 90), (450, 250, 500, 300), (0, 0, 500, 300)]:
+        wx, wy, ww, wh = target_window(box, size)
+        assert 0 <= wx <= box[0] and 0 <= wy <= box[1]
+        assert wx + ww >= box[2] and wy + wh >= box[3]
+        assert wx + ww <= size[0] and wy + wh <= size[1]
+        assert ww % QUANTUM == 0 or ww == size[0]
+        assert wh % QUANTUM == 0 or wh == size[1]
