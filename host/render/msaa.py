@@ -113,9 +113,12 @@ class MultisampledScene:
         self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f", "in_pos")])
 
     def draw(self, image, viewport: tuple[int, int, int, int], instances: FrameInstances,
-             cam: Camera) -> None:
+             cam: Camera, meanwhile=None) -> None:
         """Background, grid, shade and arm into the fbo `image` (single-sampled), the scene in
-        its GL `viewport`, drawn upside down (Scene.render's flip_y)."""
+        its GL `viewport`, drawn upside down (Scene.render's flip_y). `meanwhile()` (or None)
+        draws into `image` outside the viewport (the HUD, the strip chart) while llvmpipe's
+        threads rasterise the arm: binding `image` again flushes the arm's target without
+        waiting for it, and the resolve waits."""
         import moderngl
 
         ctx, scene = self.ctx, self.scene
@@ -126,6 +129,8 @@ class MultisampledScene:
         view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ cam.view_proj(viewport[2] / viewport[3])
         box = screen_box(instances, view_proj, viewport[2:])
         if box is None:
+            if meanwhile is not None:
+                meanwhile()
             return
         window = target_window(box, viewport[2:])
         target = self._target(window[2:])
@@ -139,6 +144,9 @@ class MultisampledScene:
         target.fbo.color_mask = (True, True, True, True)
         target.fbo.use()
         scene.draw_arm(instances, flip_y=True)
+        if meanwhile is not None:
+            image.use()
+            meanwhile()
         ctx.copy_framebuffer(target.resolved, target.fbo)
         image.use()
         ctx.viewport = (viewport[0] + window[0], viewport[1] + window[1], *window[2:])

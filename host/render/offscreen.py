@@ -95,9 +95,9 @@ class OffscreenRenderer:
         if self._msaa is None:
             self._msaa = MultisampledScene(self.ctx, self.scene, self.samples)
         cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
-        self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam)
-        self.fbo.use()
-        self.scene.draw_overlays(size, lay, hud, plots, flip_y=True)
+        # the overlays lie outside the scene's viewport: drawn while the arm is rasterised
+        self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
+                        lambda: self.scene.draw_overlays(size, lay, hud, plots, flip_y=True))
 
     @staticmethod
     def save_png(path, image: np.ndarray) -> Path:

@@ -34,7 +34,12 @@ out vec3 v_normal;
 out vec4 v_colour;
 void main() {
     gl_Position = u_view_proj * in_model * vec4(in_pos, 1.0);
-    v_normal = mat3(transpose(inverse(in_model))) * in_normal;
+    // the normal matrix transpose(inverse(A)) up to the factor 1/det(A) > 0, which the fragment's
+    // normalize() removes: A's cofactors, three cross products instead of a 4×4 inverse per
+    // vertex (llvmpipe runs vertex shaders on the CPU)
+    mat3 a = mat3(in_model);
+    mat3 cof = mat3(cross(a[1], a[2]), cross(a[2], a[0]), cross(a[0], a[1]));
+    v_normal = cof * in_normal;
     v_colour = in_colour;
 }
 """
@@ -117,8 +122,13 @@ def sphere_mesh(stacks: int = 16, slices: int = 24) -> tuple[np.ndarray, np.ndar
     i, j = np.meshgrid(np.arange(stacks), np.arange(slices), indexing="ij")
     w = slices + 1
     a, b, c, d = i * w + j, (i + 1) * w + j, (i + 1) * w + j + 1, i * w + j + 1
-    tri = np.stack([a, b, c, a, c, d], axis=-1).reshape(-1)
-    return np.concatenate([pts, pts], axis=1).astype(np.float32), tri.astype(np.uint32)
+    tri = np.stack([a, b, c, a, c, d], axis=-1).reshape(-1, 3)
+    # at the poles one triangle of each quad has two corners on the pole: no area, but llvmpipe
+    # would still shade its vertices and set it up
+    flat = np.zeros((stacks, slices, 2), dtype=bool)
+    flat[0, :, 1] = flat[-1, :, 0] = True
+    return (np.concatenate([pts, pts], axis=1).astype(np.float32),
+            tri[~flat.reshape(-1)].reshape(-1).astype(np.uint32))
 
 
 def grid_lines(half_extent: float, spacing: float = GRID_SPACING, z: float = 0.0) -> np.ndarray:
