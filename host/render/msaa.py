@@ -113,16 +113,17 @@ class MultisampledScene:
         self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f", "in_pos")])
 
     def draw(self, image, viewport: tuple[int, int, int, int], instances: FrameInstances,
-             cam: Camera, meanwhile=None) -> None:
+             cam: Camera, meanwhile=None, ground=None) -> None:
         """Background, grid, shade and arm into the fbo `image` (single-sampled), the scene in
         its GL `viewport`, drawn upside down (Scene.render's flip_y). `meanwhile()` (or None)
         draws into `image` outside the viewport (the HUD, the strip chart) while llvmpipe's
         threads rasterise the arm: binding `image` again flushes the arm's target without
-        waiting for it, and the resolve waits."""
+        waiting for it, and the resolve waits. `ground`: None or (key, draw) — `draw()` adds
+        to the ground image what stays the same while `key` does (the strip chart's panels)."""
         import moderngl
 
         ctx, scene = self.ctx, self.scene
-        ctx.copy_framebuffer(image, self._ground(image.size, viewport, cam))
+        ctx.copy_framebuffer(image, self._ground(image.size, viewport, cam, ground))
         image.use()
         vp = scene.set_view(cam, viewport, flip_y=True)
         scene.draw_shade(vp, instances)
@@ -160,10 +161,11 @@ class MultisampledScene:
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         ctx.enable(moderngl.DEPTH_TEST)
 
-    def _ground(self, size, viewport, cam: Camera):
-        """The image with the background and, in `viewport`, the grid (multisampled, resolved):
-        made once per camera, size and viewport."""
-        key = (tuple(size), tuple(viewport), cam)
+    def _ground(self, size, viewport, cam: Camera, extra=None):
+        """The image with the background and, in `viewport`, the grid (multisampled, resolved),
+        and what `extra` (key, draw) draws over it single-sampled: made once per camera, size,
+        viewport and extra key."""
+        key = (tuple(size), tuple(viewport), cam, None if extra is None else extra[0])
         if self._base is not None and self._base[0] == key:
             return self._base[1]
         if self._base is not None:
@@ -183,6 +185,10 @@ class MultisampledScene:
         ctx.copy_framebuffer(base, drawn)
         for obj in (drawn, colour, depth):
             obj.release()
+        if extra is not None:
+            base.use()
+            ctx.viewport = (0, 0, *size)
+            extra[1]()
         self._base = (key, base, rb)
         return base
 

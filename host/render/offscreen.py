@@ -95,9 +95,22 @@ class OffscreenRenderer:
         if self._msaa is None:
             self._msaa = MultisampledScene(self.ctx, self.scene, self.samples)
         cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
-        # the overlays lie outside the scene's viewport: drawn while the arm is rasterised
+        strip = ground = None
+        if plots is not None and lay.plots is not None:
+            # the chart's panels, frames and labels change with the series' names and ranges
+            # only: kept in the ground image, as the grid is; each frame draws the traces
+            strip = self.scene.strip_chart()
+            chart, fs = strip.prepare(plots, lay.plots)
+            ground = (strip.static_key(chart, lay.plots, fs),
+                      lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
+
+        def overlays() -> None:  # outside the scene's viewport: drawn while the arm rasterises
+            self.scene.draw_overlays(size, lay, hud, None, flip_y=True)
+            if strip is not None:
+                strip.draw_traces(size, chart, lay.plots, flip_y=True)
+
         self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
-                        lambda: self.scene.draw_overlays(size, lay, hud, plots, flip_y=True))
+                        overlays, ground)
 
     @staticmethod
     def save_png(path, image: np.ndarray) -> Path:

@@ -391,11 +391,15 @@ class Scene:
                 self._hud = Hud(self.ctx)
             self._hud.draw(size, hud, flip_y)
         if plots is not None and lay.plots is not None:
-            if self._strip is None:
-                from myoarm.host.render.strip_gl import StripChart
+            self.strip_chart().draw(size, plots, lay.plots, flip_y)
 
-                self._strip = StripChart(self.ctx)
-            self._strip.draw(size, plots, lay.plots, flip_y)
+    def strip_chart(self):
+        """The strip chart's GL resources (host.render.strip_gl.StripChart), made on first use."""
+        if self._strip is None:
+            from myoarm.host.render.strip_gl import StripChart
+
+            self._strip = StripChart(self.ctx)
+        return self._strip
 
 
 def render(ctx, fbo, frame_instances: FrameInstances, camera: Camera | None = None) -> Camera:

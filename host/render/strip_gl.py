@@ -4,10 +4,12 @@ label texture."""
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 from myoarm.host.render.hud import COLOUR_FRAGMENT, PIXEL_VERTEX, TEX_FRAGMENT, TEX_VERTEX
-from myoarm.host.render.strip_chart import PlotState, chart_layout, labels_image
+from myoarm.host.render.strip_chart import ChartLayout, PlotState, chart_layout, labels_image
 
 _LINE_VERTEX = """
 #version 330
@@ -78,21 +80,31 @@ class StripChart:
     def draw(self, size: tuple[int, int], plot: PlotState, rect, flip_y: bool = False) -> None:
         """Draw `plot` into `rect` (x, y, w, h, row 0 at the top) of the bound framebuffer of
         `size`; flip_y as Scene.render's."""
-        import moderngl
-
         if rect is None or rect[2] <= 0 or rect[3] <= 0:
             return
+        chart, fs = self.prepare(plot, rect)
+        self.draw_static(size, chart, rect, fs, flip_y)
+        self.draw_traces(size, chart, rect, flip_y)
+
+    @staticmethod
+    def prepare(plot: PlotState, rect) -> tuple[ChartLayout, int]:
+        """What `draw` draws in `rect`: the chart's layout and its font size."""
         fs = max(10, min(16, int(round(rect[3] / 14))))
-        chart = chart_layout(plot, rect, fs)
+        return chart_layout(plot, rect, fs), fs
+
+    @staticmethod
+    def static_key(chart: ChartLayout, rect, fs: int) -> tuple:
+        """What `draw_static` draws depends on only this (not on the samples)."""
+        return (chart.triangles.tobytes(), chart.swatches.tobytes(), chart.labels,
+                tuple(rect), fs)
+
+    def draw_static(self, size, chart: ChartLayout, rect, fs: int, flip_y: bool = False) -> None:
+        """The panels, frames, zero lines, keys and labels: the same every frame of a series
+        (the offscreen renderer keeps them in its ground image, host.render.msaa)."""
+        import moderngl
+
         ctx = self.ctx
-        ctx.disable(moderngl.DEPTH_TEST)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-        x, y, w, h = rect
-        ctx.scissor = (x, y if flip_y else size[1] - y - h, w, h)
-        flip = -1.0 if flip_y else 1.0
-        u_size = (float(size[0]), float(size[1]))
-        try:
+        with self._state(size, rect, flip_y) as (u_size, flip):
             tris = np.concatenate([chart.triangles, chart.swatches])
             data = tris.tobytes()
             if len(data) > self._vbo.size:
@@ -103,14 +115,6 @@ class StripChart:
             ctx.disable(moderngl.BLEND)  # panels, frames and keys are opaque
             self._vao.render(moderngl.TRIANGLES, vertices=tris.shape[0])
             ctx.enable(moderngl.BLEND)
-            if chart.traces.shape[0]:
-                data = chart.traces.tobytes()
-                if len(data) > self._lines.size:
-                    self._lines.orphan(len(data))
-                self._lines.write(data)
-                self.line_program["u_size"].value = u_size
-                self.line_program["u_flip"].value = flip
-                self._lines_vao.render(moderngl.TRIANGLES, vertices=chart.traces.shape[0])
             texture, (x, y, w, h) = self._labels(chart.labels, rect, fs)
             quad = np.array([[x, y, 0, 0], [x + w, y, 1, 0], [x + w, y + h, 1, 1],
                              [x, y, 0, 0], [x + w, y + h, 1, 1], [x, y + h, 0, 1]],
@@ -121,11 +125,39 @@ class StripChart:
             self.tex_program["u_flip"].value = flip
             self.tex_program["u_text"].value = 0
             self._quad_vao.render(moderngl.TRIANGLES)
+
+    def draw_traces(self, size, chart: ChartLayout, rect, flip_y: bool = False) -> None:
+        """The traces, over what draw_static drew (they keep below the titles)."""
+        import moderngl
+
+        if not chart.traces.shape[0]:
+            return
+        with self._state(size, rect, flip_y) as (u_size, flip):
+            data = chart.traces.tobytes()
+            if len(data) > self._lines.size:
+                self._lines.orphan(len(data))
+            self._lines.write(data)
+            self.line_program["u_size"].value = u_size
+            self.line_program["u_flip"].value = flip
+            self._lines_vao.render(moderngl.TRIANGLES, vertices=chart.traces.shape[0])
+
+    @contextlib.contextmanager
+    def _state(self, size, rect, flip_y: bool):
+        """Blending on, no depth test, scissor to `rect`; yields (u_size, u_flip)."""
+        import moderngl
+
+        ctx = self.ctx
+        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        x, y, w, h = rect
+        ctx.scissor = (x, y if flip_y else size[1] - y - h, w, h)
+        try:
+            yield (float(size[0]), float(size[1])), (-1.0 if flip_y else 1.0)
         finally:
             ctx.scissor = None
             ctx.disable(moderngl.BLEND)
             ctx.enable(moderngl.DEPTH_TEST)
-
 
 
 def _label_box(labels, rect, fs: int) -> tuple[int, int, int, int]:
