@@ -16,6 +16,7 @@ from myoarm.host.render.hud import HudState
 from myoarm.host.render.msaa import QUANTUM, screen_box, target_window
 from myoarm.host.render.offscreen import OffscreenRenderer
 from myoarm.host.render.scene import BACKGROUND, Camera
+from myoarm.host.render.strip_chart import PlotState, strip_series
 
 SIZE = (640, 360)
 
@@ -36,14 +37,15 @@ def _hud(arm) -> HudState:
                     joint_names=tuple(arm.joint_names), torque=np.zeros(len(arm.joint_names)))
 
 
-def _whole_frame_multisampled(renderer: OffscreenRenderer, inst, cam, hud) -> np.ndarray:
+def _whole_frame_multisampled(renderer: OffscreenRenderer, inst, cam, hud,
+                              plots=None) -> np.ndarray:
     """The reference: every pass of Scene.render into one 4× target of the image's size."""
     ctx, (w, h) = renderer.ctx, SIZE
     with ctx:
         ms = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4, samples=4)],
                              depth_attachment=ctx.depth_renderbuffer((w, h), samples=4))
         out = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4)])
-        renderer.scene.render(ms, inst, cam, hud, flip_y=True)
+        renderer.scene.render(ms, inst, cam, hud, flip_y=True, plots=plots)
         ctx.copy_framebuffer(out, ms)
         raw = out.read(components=3, alignment=1)
     return np.frombuffer(raw, np.uint8).reshape(h, w, 3)
@@ -69,6 +71,32 @@ def test_the_arm_in_its_box_gives_the_whole_frame_multisampled(arm, poses):
             # box differs in ~2000, along the whole outline
             assert (diff > 30).mean() < 2e-3, ((diff > 30).sum(), n)
             assert diff.mean() < 0.5, (diff.mean(), n)
+
+
+def test_the_strip_chart_kept_with_the_ground_follows_its_series(arm, poses):
+    """The chart's panels and labels live in the ground image: a new range (new labels) must
+    replace them, and the traces move every frame."""
+    hud = _hud(arm)
+    t = np.linspace(0.0, 4.0, 401)
+    act = 0.5 + 0.4 * np.sin(np.c_[t, t + 1, t + 2, t + 3][:, :len(arm.muscles)])
+    dof = len(arm.joint_names)
+    with OffscreenRenderer(*SIZE, samples=4) as renderer:
+        cam = renderer.camera(poses, hud, PlotState(strip_series(
+            t, act, np.zeros((t.size, dof)), None, [m.name for m in arm.muscles],
+            arm.joint_names), 2.0))
+        for now, peak in ((2.0, 0.4), (3.0, 0.4), (3.5, 3.0)):
+            series = strip_series(t, act, peak * np.sin(np.c_[[t] * dof].T), None,
+                                  [m.name for m in arm.muscles], arm.joint_names)
+            plot = PlotState(series, now)
+            inst = poses.frame(1)
+            image = renderer.frame(inst, cam, hud, plot).astype(int)
+            want = _whole_frame_multisampled(renderer, inst, cam, hud, plot).astype(int)
+            px, py, pw, ph = renderer.scene.layout(SIZE, hud, plot).plots
+            band = np.abs(image - want)[py:py + ph, px:px + pw].sum(axis=-1)
+            # the traces' smooth edges against 4× coverage: a few levels; stale labels, panels
+            # or traces would differ by hundreds over whole glyphs and lines
+            assert (band > 90).mean() < 2e-3, ((band > 90).sum(), now)
+            assert band.mean() < 1.5, (band.mean(), now)
 
 
 def test_the_box_holds_every_primitive_and_the_window_stays_in_the_viewport(poses):
