@@ -120,3 +120,25 @@ def test_the_box_holds_every_primitive_and_the_window_stays_in_the_viewport(pose
         assert wx + ww <= size[0] and wy + wh <= size[1]
         assert ww % QUANTUM == 0 or ww == size[0]
         assert wh % QUANTUM == 0 or wh == size[1]
+
+
+def test_single_sampled_frames_over_the_kept_ground_are_scene_renders(arm, poses):
+    """Without MSAA the ground (with its depth) is copied and the arm drawn on top: exactly
+    Scene.render's frame, the grid still in front of the arm below the ground."""
+    hud = _hud(arm)
+    t = np.linspace(0.0, 4.0, 401)
+    series = strip_series(t, np.full((t.size, len(arm.muscles)), 0.3),
+                          np.sin(np.c_[[t] * len(arm.joint_names)].T), None,
+                          [m.name for m in arm.muscles], arm.joint_names)
+    with OffscreenRenderer(*SIZE) as renderer:
+        ctx, (w, h) = renderer.ctx, SIZE
+        for n, now in ((0, 2.0), (len(poses.spheres) - 1, 3.0)):
+            inst, plot = poses.frame(n), PlotState(series, now)
+            cam = renderer.camera(poses, hud, plot)
+            image = renderer.frame(inst, cam, hud, plot)
+            with ctx:
+                fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4)],
+                                      depth_attachment=ctx.depth_renderbuffer((w, h)))
+                renderer.scene.render(fbo, inst, cam, hud, flip_y=True, plots=plot)
+                want = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
+            np.testing.assert_array_equal(image, want.reshape(h, w, 3))

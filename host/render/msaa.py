@@ -101,7 +101,9 @@ class _Target:
 
 
 class MultisampledScene:
-    """Draws the scene of one OffscreenRenderer multisampled (`samples`) into its image fbo."""
+    """Draws the scene of one OffscreenRenderer into its image fbo over the cached ground:
+    multisampled with `samples` 4 (the arm in its box), single-sampled with 0 (the ground's
+    colour and depth copied, the arm drawn on top)."""
 
     def __init__(self, ctx, scene: Scene, samples: int):
         self.ctx, self.scene, self.samples = ctx, scene, samples
@@ -127,6 +129,11 @@ class MultisampledScene:
         image.use()
         vp = scene.set_view(cam, viewport, flip_y=True)
         scene.draw_shade(vp, instances)
+        if not self.samples:  # the ground's depth came with it: the arm straight on top
+            scene.draw_arm(instances, flip_y=True)
+            if meanwhile is not None:
+                meanwhile()
+            return
         view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ cam.view_proj(viewport[2] / viewport[3])
         box = screen_box(instances, view_proj, viewport[2:])
         if box is None:
@@ -180,16 +187,21 @@ class MultisampledScene:
         drawn.clear(*BACKGROUND, 1.0)
         self.scene.set_view(cam, viewport, flip_y=True)
         self.scene.draw_grid()
-        rb = ctx.renderbuffer(size, 4)
-        base = ctx.framebuffer(color_attachments=[rb])
-        ctx.copy_framebuffer(base, drawn)
-        for obj in (drawn, colour, depth):
-            obj.release()
+        if self.samples:
+            rb = ctx.renderbuffer(size, 4)
+            base = ctx.framebuffer(color_attachments=[rb])
+            ctx.copy_framebuffer(base, drawn)
+            for obj in (drawn, colour, depth):
+                obj.release()
+            kept = (base, rb)
+        else:  # single-sampled, the ground keeps its depth: copied with it, the grid still
+            #    hides what lies below the ground behind its lines
+            base, kept = drawn, (drawn, colour, depth)
         if extra is not None:
             base.use()
             ctx.viewport = (0, 0, *size)
             extra[1]()
-        self._base = (key, base, rb)
+        self._base = (key, *kept)
         return base
 
     def _target(self, size: tuple[int, int]) -> _Target:

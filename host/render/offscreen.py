@@ -75,18 +75,16 @@ class OffscreenRenderer:
         None, `plots` a strip chart PlotState or None."""
         with self.ctx:  # make this context current (several renderers may coexist)
             # drawn upside down: GL reads rows bottom-up, so the image comes back top first
-            if self.samples == 0:
-                self.scene.render(self.fbo, instances, camera, hud, flip_y=True, plots=plots)
-            else:
-                self._render_multisampled(instances, camera, hud, plots)
+            self._render_over_ground(instances, camera, hud, plots)
             raw = self.fbo.read(components=3, alignment=1)
         # read-only (the bytes GL gave, not copied): every caller saves or composes it
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
 
-    def _render_multisampled(self, instances, camera, hud, plots) -> None:
-        """Scene.render's picture with the scene multisampled (host.render.msaa: the 4×
-        samples only where the arm is); the HUD, the legend and the strip chart (pixel-aligned
-        quads, text, lines with smooth edges) look the same drawn single-sampled."""
+    def _render_over_ground(self, instances, camera, hud, plots) -> None:
+        """Scene.render's picture over a ground image kept from frame to frame (background,
+        grid, the strip chart's panels: host.render.msaa), with MSAA the 4× samples only where
+        the arm is; the HUD, the legend and the strip chart (pixel-aligned quads, text, lines
+        with smooth edges) look the same drawn single-sampled."""
         from myoarm.host.render.layout import gl_viewport
         from myoarm.host.render.msaa import MultisampledScene
 
