@@ -12,6 +12,7 @@ are one text texture, uploaded when they change.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -220,12 +221,39 @@ class ChartLayout:
 
 def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
     """Everything the chart draws in `rect` (x, y, w, h) for `plot`."""
+    s = plot.series
+    tris, labels, swatches, areas = _chart_frame(
+        s.muscle_names, s.joint_names, tuple(s.torque_range), s.servo_torque is not None,
+        float(plot.span_s), tuple(rect), font_size)
+    width = max(2.0, font_size / 6.0)
+    n_pts = int(areas[0][2])
+    traces = []
+    for k in range(s.activation.shape[1]):
+        pts = trace_points(s.t, s.activation[:, k], plot.now, plot.span_s, areas[0], 0.0, 1.0,
+                           n_pts)
+        traces.append(smooth_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
+    # per joint: ID torque and servo torque, ± the joint's range
+    for j, area in enumerate(areas[1:]):
+        r = s.torque_range[j]
+        if s.servo_torque is not None:
+            pts = trace_points(s.t, s.servo_torque[:, j], plot.now, plot.span_s, area, -r, r,
+                               n_pts)
+            traces.append(smooth_line(pts, width, (*SERVO_COLOUR, 1.0)))
+        pts = trace_points(s.t, s.torque[:, j], plot.now, plot.span_s, area, -r, r, n_pts)
+        traces.append(smooth_line(pts, width, (*ID_COLOUR, 1.0)))
+    return ChartLayout(tris, labels, swatches,
+                       np.concatenate(traces) if traces else np.zeros((0, 8), np.float32))
+
+
+@functools.lru_cache(maxsize=32)
+def _chart_frame(muscle_names, joint_names, torque_range, servo: bool, span_s: float, rect,
+                 font_size: int):
+    """What the chart draws whatever the samples (cached: the same every frame of a series):
+    (panel, frame and zero-line triangles, labels, key swatches, each panel's trace area)."""
     from myoarm.host.render.text import _line_image
 
-    s = plot.series
     line = font_size + 4
-    width = max(2.0, font_size / 6.0)
-    panels = panel_rects(rect, len(s.joint_names))
+    panels = panel_rects(rect, len(joint_names))
     tris = [rect_triangles(panels, PANEL_COLOUR),
             rect_triangles([side for p in panels for side in _outline(p)], FRAME_COLOUR)]
     labels: list[tuple[tuple[int, int], str]] = []
@@ -249,38 +277,27 @@ def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
         return lines
 
     # activations: 0 … 1
-    lines = title(panels[0], f"activation, last {plot.span_s:g} s",
+    lines = title(panels[0], f"activation, last {span_s:g} s",
                   [(n, MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)])
-                   for k, n in enumerate(s.muscle_names)])
-    area = plot_area(panels[0], line * lines)
-    n_pts = int(area[2])
-    traces = []
+                   for k, n in enumerate(muscle_names)])
+    areas = [plot_area(panels[0], line * lines)]
     for level in (0.5,):
-        tris.append(rect_triangles([(area[0], _row(area[1] + area[3] * (1 - level)), area[2],
-                                     1)], ZERO_COLOUR))
-    for k in range(s.activation.shape[1]):
-        pts = trace_points(s.t, s.activation[:, k], plot.now, plot.span_s, area, 0.0, 1.0,
-                           n_pts)
-        traces.append(smooth_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
-    # per joint: ID torque and servo torque, ± the joint's range
-    for j, name in enumerate(s.joint_names):
-        panel = panels[1 + j]
-        r = s.torque_range[j]
-        entries = [("ID", ID_COLOUR)] + ([("servo", SERVO_COLOUR)]
-                                         if s.servo_torque is not None else [])
-        area = plot_area(panel, line * title(panel, f"τ {name} ±{r:g} N·m", entries))
-        tris.append(rect_triangles([(area[0], _row(area[1] + 0.5 * area[3]), area[2], 1)],
+        a = areas[0]
+        tris.append(rect_triangles([(a[0], _row(a[1] + a[3] * (1 - level)), a[2], 1)],
                                    ZERO_COLOUR))
-        if s.servo_torque is not None:
-            pts = trace_points(s.t, s.servo_torque[:, j], plot.now, plot.span_s, area, -r, r,
-                               n_pts)
-            traces.append(smooth_line(pts, width, (*SERVO_COLOUR, 1.0)))
-        pts = trace_points(s.t, s.torque[:, j], plot.now, plot.span_s, area, -r, r, n_pts)
-        traces.append(smooth_line(pts, width, (*ID_COLOUR, 1.0)))
+    # per joint: ± the joint's range
+    for j, name in enumerate(joint_names):
+        entries = [("ID", ID_COLOUR)] + ([("servo", SERVO_COLOUR)] if servo else [])
+        a = plot_area(panels[1 + j],
+                      line * title(panels[1 + j], f"τ {name} ±{torque_range[j]:g} N·m", entries))
+        areas.append(a)
+        tris.append(rect_triangles([(a[0], _row(a[1] + 0.5 * a[3]), a[2], 1)], ZERO_COLOUR))
     swatches = [rect_triangles([k], (*rgb, 1.0)) for k, rgb in keys]
-    return ChartLayout(np.concatenate(tris), tuple(labels),
-                       np.concatenate(swatches) if swatches else np.zeros((0, 6), np.float32),
-                       np.concatenate(traces) if traces else np.zeros((0, 8), np.float32))
+    out = (np.concatenate(tris),
+           np.concatenate(swatches) if swatches else np.zeros((0, 6), np.float32))
+    for arr in out:
+        arr.setflags(write=False)  # cached, shared by every frame
+    return out[0], tuple(labels), out[1], tuple(areas)
 
 
 def _row(y: float) -> float:
