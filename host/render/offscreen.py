@@ -54,13 +54,14 @@ class OffscreenRenderer:
         self.width, self.height, self.samples = int(width), int(height), samples
         self.ctx = create_context()
         size = (self.width, self.height)
+        # the image: single-sampled; with MSAA the scene is drawn multisampled elsewhere and
+        # resolved into it (host.render.msaa)
         self.fbo = self.ctx.framebuffer(
-            color_attachments=[self.ctx.renderbuffer(size, 4, samples=samples)],
-            depth_attachment=self.ctx.depth_renderbuffer(size, samples=samples),
+            color_attachments=[self.ctx.renderbuffer(size, 4)],
+            depth_attachment=self.ctx.depth_renderbuffer(size) if samples == 0 else None,
         )
-        self.resolve = self.fbo if samples == 0 else self.ctx.framebuffer(
-            color_attachments=[self.ctx.renderbuffer(size, 4)])
         self.scene = Scene(self.ctx)
+        self._msaa = None  # host.render.msaa.MultisampledScene, made on first use
 
     def camera(self, instances: FrameInstances, hud=None, plots=None) -> Camera:
         """The default camera for these instances in the scene's part of this image (beside
@@ -74,12 +75,40 @@ class OffscreenRenderer:
         None, `plots` a strip chart PlotState or None."""
         with self.ctx:  # make this context current (several renderers may coexist)
             # drawn upside down: GL reads rows bottom-up, so the image comes back top first
-            self.scene.render(self.fbo, instances, camera, hud, flip_y=True, plots=plots)
-            if self.resolve is not self.fbo:
-                self.ctx.copy_framebuffer(self.resolve, self.fbo)
-            raw = self.resolve.read(components=3, alignment=1)
+            self._render_over_ground(instances, camera, hud, plots)
+            raw = self.fbo.read(components=3, alignment=1)
         # read-only (the bytes GL gave, not copied): every caller saves or composes it
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
+
+    def _render_over_ground(self, instances, camera, hud, plots) -> None:
+        """Scene.render's picture over a ground image kept from frame to frame (background,
+        grid, the strip chart's panels: host.render.msaa), with MSAA the 4× samples only where
+        the arm is; the HUD, the legend and the strip chart (pixel-aligned quads, text, lines
+        with smooth edges) look the same drawn single-sampled."""
+        from myoarm.host.render.layout import gl_viewport
+        from myoarm.host.render.msaa import MultisampledScene
+
+        size = (self.width, self.height)
+        lay = self.scene.layout(size, hud, plots)
+        if self._msaa is None:
+            self._msaa = MultisampledScene(self.ctx, self.scene, self.samples)
+        cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
+        strip = ground = None
+        if plots is not None and lay.plots is not None:
+            # the chart's panels, frames and labels change with the series' names and ranges
+            # only: kept in the ground image, as the grid is; each frame draws the traces
+            strip = self.scene.strip_chart()
+            chart, fs = strip.prepare(plots, lay.plots)
+            ground = (strip.static_key(chart, lay.plots, fs),
+                      lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
+
+        def overlays() -> None:  # outside the scene's viewport: drawn while the arm rasterises
+            self.scene.draw_overlays(size, lay, hud, None, flip_y=True)
+            if strip is not None:
+                strip.draw_traces(size, chart, lay.plots, flip_y=True)
+
+        self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
+                        overlays, ground)
 
     @staticmethod
     def save_png(path, image: np.ndarray) -> Path:
@@ -99,3 +128,4 @@ class OffscreenRenderer:
 
     def __exit__(self, *exc) -> None:
         self.release()
+

@@ -9,6 +9,7 @@ into any framebuffer (offscreen or a window).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,12 @@ out vec3 v_normal;
 out vec4 v_colour;
 void main() {
     gl_Position = u_view_proj * in_model * vec4(in_pos, 1.0);
-    v_normal = mat3(transpose(inverse(in_model))) * in_normal;
+    // the normal matrix transpose(inverse(A)) up to the factor 1/det(A) > 0, which the fragment's
+    // normalize() removes: A's cofactors, three cross products instead of a 4×4 inverse per
+    // vertex (llvmpipe runs vertex shaders on the CPU)
+    mat3 a = mat3(in_model);
+    mat3 cof = mat3(cross(a[1], a[2]), cross(a[2], a[0]), cross(a[0], a[1]));
+    v_normal = cof * in_normal;
     v_colour = in_colour;
 }
 """
@@ -116,8 +122,13 @@ def sphere_mesh(stacks: int = 16, slices: int = 24) -> tuple[np.ndarray, np.ndar
     i, j = np.meshgrid(np.arange(stacks), np.arange(slices), indexing="ij")
     w = slices + 1
     a, b, c, d = i * w + j, (i + 1) * w + j, (i + 1) * w + j + 1, i * w + j + 1
-    tri = np.stack([a, b, c, a, c, d], axis=-1).reshape(-1)
-    return np.concatenate([pts, pts], axis=1).astype(np.float32), tri.astype(np.uint32)
+    tri = np.stack([a, b, c, a, c, d], axis=-1).reshape(-1, 3)
+    # at the poles one triangle of each quad has two corners on the pole: no area, but llvmpipe
+    # would still shade its vertices and set it up
+    flat = np.zeros((stacks, slices, 2), dtype=bool)
+    flat[0, :, 1] = flat[-1, :, 0] = True
+    return (np.concatenate([pts, pts], axis=1).astype(np.float32),
+            tri[~flat.reshape(-1)].reshape(-1).astype(np.uint32))
 
 
 def grid_lines(half_extent: float, spacing: float = GRID_SPACING, z: float = 0.0) -> np.ndarray:
@@ -182,8 +193,11 @@ class Camera:
         return look_at(self.eye, self.target)
 
     def view_proj(self, aspect: float) -> np.ndarray:
-        return perspective(self.fov_y, aspect, 0.02 * self.distance, 10.0 * self.distance) \
-            @ self.view()
+        """The (4, 4) view-projection, read-only (cached: a frame asks several times)."""
+        try:
+            return _view_proj(self, float(aspect))
+        except TypeError:  # a target given as an array: unhashable, computed each time
+            return _view_proj.__wrapped__(self, float(aspect))
 
     def project(self, points, width: int, height: int) -> np.ndarray:
         """World points (…, 3) → pixel (column, row) in an image whose row 0 is the top."""
@@ -204,6 +218,13 @@ class Camera:
         side = side / n if n > 0 else np.zeros(3)
         w = d + 0.35 * np.array([0.0, 0.0, 1.0]) - 0.25 * side
         return w / np.linalg.norm(w)
+
+
+@functools.lru_cache(maxsize=8)
+def _view_proj(cam: Camera, aspect: float) -> np.ndarray:
+    m = perspective(cam.fov_y, aspect, 0.02 * cam.distance, 10.0 * cam.distance) @ cam.view()
+    m.setflags(write=False)
+    return m
 
 
 def _gl_matrix(m: np.ndarray) -> bytes:
@@ -270,34 +291,75 @@ class Scene:
         first (offscreen: saves flipping 2.7 MB in numpy every 1280×720 frame); the mirror
         reverses the triangles' winding, so the front faces are the clockwise ones then.
         """
-        import moderngl
-
         from myoarm.host.render.layout import gl_viewport
 
         width, height = fbo.size
         lay = self.layout((width, height), hud, plots)
-        aspect = lay.scene_aspect
-        cam = camera or Camera.fit(instances.bounds, aspect)
-        view_proj = cam.view_proj(aspect)
-        if flip_y:
-            view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ view_proj
-        vp = _gl_matrix(view_proj)
+        cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
         fbo.use()
         self.ctx.viewport = (0, 0, width, height)
         fbo.clear(*BACKGROUND, 1.0)
-        self.ctx.viewport = viewport = gl_viewport(lay.scene, height, flip_y)
+        self.draw_scene(instances, cam, gl_viewport(lay.scene, height, flip_y), flip_y)
+        self.draw_overlays((width, height), lay, hud, plots, flip_y)
+        return cam
+
+    def draw_scene(self, instances: FrameInstances, cam: Camera,
+                   viewport: tuple[int, int, int, int], flip_y: bool = False) -> None:
+        """The grid, the shade and the arm into the bound framebuffer's GL `viewport`
+        (x, y from the bottom, w, h), already cleared; flip_y as in `render`."""
+        vp = self.set_view(cam, viewport, flip_y)
+        self.draw_grid()
+        self.draw_shade(vp, instances)
+        self.draw_arm(instances, flip_y)
+
+    def set_view(self, cam: Camera, viewport: tuple[int, int, int, int], flip_y: bool = False,
+                 window: tuple[int, int, int, int] | None = None) -> bytes:
+        """Set the camera's uniforms and the GL viewport for drawing into `viewport` (x, y from
+        the bottom, w, h); returns the view-projection as GL bytes. `window` (x, y relative to
+        the viewport's origin, w, h; whole pixels): draw only that part of it, at the bound
+        framebuffer's origin — the same pixels, the same samples, in a smaller target."""
+        import moderngl
+
+        vx, vy, vw, vh = viewport
+        view_proj = cam.view_proj(vw / max(vh, 1))
+        if flip_y:
+            view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ view_proj
+        # the hatches' origin (the scene's top-left corner) in the target's pixels
+        origin = np.array([vx, vy if flip_y else vy + vh], dtype=float)
+        if window is not None:
+            wx, wy, ww, wh = window
+            # normalised device x of the viewport, (ndc + 1) · vw / 2 − wx pixels, in the window
+            sx, sy = vw / ww, vh / wh
+            view_proj = np.array([[sx, 0, 0, sx - 2.0 * wx / ww - 1.0],
+                                  [0, sy, 0, sy - 2.0 * wy / wh - 1.0],
+                                  [0, 0, 1, 0], [0, 0, 0, 1]]) @ view_proj
+            origin -= (vx + wx, vy + wy)
+            viewport = (0, 0, ww, wh)
+        vp = _gl_matrix(view_proj)
+        self.ctx.viewport = viewport
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)
         self.program["u_view_proj"].write(vp)
         self.program["u_light"].value = tuple(float(x) for x in cam.light())
         self.program["u_ambient"].value = AMBIENT
-        vx, vy, _, vh = viewport
-        self.program["u_origin"].value = (float(vx), float(vy) if flip_y else float(vy + vh),
+        self.program["u_origin"].value = (float(origin[0]), float(origin[1]),
                                           1.0 if flip_y else -1.0)
         self.line_program["u_view_proj"].write(vp)
         self.line_program["u_colour"].value = GRID_COLOUR
+        return vp
+
+    def draw_grid(self) -> None:
+        import moderngl
+
         self._grid.render(moderngl.LINES)
+
+    def draw_shade(self, vp: bytes, instances: FrameInstances) -> None:
         self._shade.draw(vp, instances.spheres)
+
+    def draw_arm(self, instances: FrameInstances, flip_y: bool = False) -> None:
+        """The arm's instances (after set_view)."""
+        import moderngl
+
         # closed meshes wound counter-clockwise outwards, instance matrices without mirroring:
         # back faces are never seen, and llvmpipe shades every fragment it is given
         self.ctx.enable(moderngl.CULL_FACE)
@@ -314,20 +376,30 @@ class Scene:
                 self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
         self.ctx.disable(moderngl.CULL_FACE)
         self.ctx.front_face = "ccw"
-        self.ctx.viewport = (0, 0, width, height)
+
+    def draw_overlays(self, size: tuple[int, int], lay, hud=None, plots=None,
+                      flip_y: bool = False) -> None:
+        """The HUD and the strip chart (`render`'s `hud`, `plots`) where the FrameLayout `lay`
+        puts them, into the bound framebuffer of `size` (w, h). Pixel-aligned quads, text and
+        lines with their own smooth edges: they need no multisampling, so the offscreen
+        renderer draws them after the resolve (host.render.offscreen)."""
+        self.ctx.viewport = (0, 0, *size)
         if hud is not None:
             if self._hud is None:
                 from myoarm.host.render.hud import Hud
 
                 self._hud = Hud(self.ctx)
-            self._hud.draw((width, height), hud, flip_y)
+            self._hud.draw(size, hud, flip_y)
         if plots is not None and lay.plots is not None:
-            if self._strip is None:
-                from myoarm.host.render.strip_gl import StripChart
+            self.strip_chart().draw(size, plots, lay.plots, flip_y)
 
-                self._strip = StripChart(self.ctx)
-            self._strip.draw((width, height), plots, lay.plots, flip_y)
-        return cam
+    def strip_chart(self):
+        """The strip chart's GL resources (host.render.strip_gl.StripChart), made on first use."""
+        if self._strip is None:
+            from myoarm.host.render.strip_gl import StripChart
+
+            self._strip = StripChart(self.ctx)
+        return self._strip
 
 
 def render(ctx, fbo, frame_instances: FrameInstances, camera: Camera | None = None) -> Camera:

@@ -5,12 +5,14 @@ samples — as the thesis's figures 5.6–5.13 plot them, live, in the same GL p
 One panel for the activations (0 … 1) and one per joint (± a round number of N·m that holds the
 whole series, so the scale does not jump), side by side in the band the layout gives it
 (host.render.layout). Traces are thick lines built as triangles in numpy (GL core profiles draw
-1-px lines only) in pixel coordinates, row 0 at the top, one draw call; the labels are one text
-texture, uploaded when they change.
+1-px lines only) in pixel coordinates, row 0 at the top, with their own anti-aliased edges (no
+multisampling needed: smooth_line); one draw call for the panels, one for the traces; the labels
+are one text texture, uploaded when they change.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -155,30 +157,51 @@ def trace_points(t, values, now: float, span_s: float, area, lo: float, hi: floa
 def thick_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
     """Triangles (k·6, 6) [x, y, r, g, b, a] of a polyline `width` px thick; a segment with a NaN
     end is left out."""
+    return _strip(points, width, rgba, 6)
+
+
+def _strip(points, width: float, rgba, columns: int) -> np.ndarray:
+    """thick_line's triangles in a float32 array of `columns` (≥ 6) columns, the rest zero."""
     p = np.asarray(points, float)
     if p.shape[0] < 2:
-        return np.zeros((0, 6), np.float32)
+        return np.zeros((0, columns), np.float32)
     a, b = p[:-1], p[1:]
     ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
     a, b = a[ok], b[ok]
     d = b - a
-    length = np.linalg.norm(d, axis=1, keepdims=True)
-    normal = np.where(length > 0, np.c_[-d[:, 1], d[:, 0]] / np.maximum(length, 1e-9),
-                      [[0.0, 1.0]]) * (0.5 * width)
-    corners = np.stack([a + normal, a - normal, b + normal, b + normal, a - normal, b - normal],
-                       axis=1).reshape(-1, 2)
-    col = np.broadcast_to(np.asarray(rgba, float), (corners.shape[0], 4))
-    return np.concatenate([corners, col], axis=1).astype(np.float32)
+    length = np.hypot(d[:, 0], d[:, 1])
+    normal = np.empty_like(d)
+    normal[:, 0], normal[:, 1] = -d[:, 1], d[:, 0]
+    normal *= (0.5 * width / np.maximum(length, 1e-9))[:, None]
+    normal[length <= 0] = (0.0, 0.5 * width)
+    out = np.zeros((a.shape[0], 6, columns), np.float32)
+    for k, (end, sign) in enumerate(((a, 1), (a, -1), (b, 1), (b, 1), (a, -1), (b, -1))):
+        out[:, k, :2] = end + sign * normal
+    out[:, :, 2:6] = rgba
+    return out.reshape(-1, columns)
+
+
+def smooth_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
+    """thick_line's triangles with their own anti-aliased edges, (k·6, 8) [x, y, r, g, b, a,
+    s, e]: the strip half a pixel wider each side, s the signed distance (px) from the centre
+    line, e = width / 2 + 0.5; the fragment's coverage is clamp(e − |s|, 0, 1), what 4× MSAA
+    gives within a sample's step, drawn without multisampling."""
+    tris = _strip(points, width + 1.0, rgba, 8).reshape(-1, 6, 8)
+    edge = 0.5 * width + 0.5
+    tris[:, :, 6] = (edge, -edge, edge, edge, -edge, -edge)  # the corners' sides, as in _strip
+    tris[:, :, 7] = edge
+    return tris.reshape(-1, 8)
 
 
 def rect_triangles(rects, rgba) -> np.ndarray:
     """Triangles (n·6, 6) of filled rectangles (x, y, w, h) in one colour."""
     r = np.asarray(rects, float).reshape(-1, 4)
     x0, y0, x1, y1 = r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]
-    corners = np.stack([np.c_[x0, y0], np.c_[x1, y0], np.c_[x1, y1], np.c_[x0, y0],
-                        np.c_[x1, y1], np.c_[x0, y1]], axis=1).reshape(-1, 2)
-    col = np.broadcast_to(np.asarray(rgba, float), (corners.shape[0], 4))
-    return np.concatenate([corners, col], axis=1).astype(np.float32)
+    out = np.empty((r.shape[0], 6, 6), np.float32)
+    for k, (x, y) in enumerate(((x0, y0), (x1, y0), (x1, y1), (x0, y0), (x1, y1), (x0, y1))):
+        out[:, k, 0], out[:, k, 1] = x, y
+    out[:, :, 2:] = rgba
+    return out.reshape(-1, 6)
 
 
 def _outline(rect, px: float = 1.0) -> list[tuple[float, float, float, float]]:
@@ -190,22 +213,49 @@ def _outline(rect, px: float = 1.0) -> list[tuple[float, float, float, float]]:
 class ChartLayout:
     """The triangles of one frame's chart and its labels: ((x, y), text, rgb or None)."""
 
-    triangles: np.ndarray
+    triangles: np.ndarray  # panels, frames, zero lines
     labels: tuple[tuple[tuple[int, int], str], ...]
     swatches: np.ndarray  # triangles of the coloured keys beside the labels
+    traces: np.ndarray  # smooth_line triangles (k·6, 8), drawn over the panels
 
 
 def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
     """Everything the chart draws in `rect` (x, y, w, h) for `plot`."""
+    s = plot.series
+    tris, labels, swatches, areas = _chart_frame(
+        s.muscle_names, s.joint_names, tuple(s.torque_range), s.servo_torque is not None,
+        float(plot.span_s), tuple(rect), font_size)
+    width = max(2.0, font_size / 6.0)
+    n_pts = int(areas[0][2])
+    traces = []
+    for k in range(s.activation.shape[1]):
+        pts = trace_points(s.t, s.activation[:, k], plot.now, plot.span_s, areas[0], 0.0, 1.0,
+                           n_pts)
+        traces.append(smooth_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
+    # per joint: ID torque and servo torque, ± the joint's range
+    for j, area in enumerate(areas[1:]):
+        r = s.torque_range[j]
+        if s.servo_torque is not None:
+            pts = trace_points(s.t, s.servo_torque[:, j], plot.now, plot.span_s, area, -r, r,
+                               n_pts)
+            traces.append(smooth_line(pts, width, (*SERVO_COLOUR, 1.0)))
+        pts = trace_points(s.t, s.torque[:, j], plot.now, plot.span_s, area, -r, r, n_pts)
+        traces.append(smooth_line(pts, width, (*ID_COLOUR, 1.0)))
+    return ChartLayout(tris, labels, swatches,
+                       np.concatenate(traces) if traces else np.zeros((0, 8), np.float32))
+
+
+@functools.lru_cache(maxsize=32)
+def _chart_frame(muscle_names, joint_names, torque_range, servo: bool, span_s: float, rect,
+                 font_size: int):
+    """What the chart draws whatever the samples (cached: the same every frame of a series):
+    (panel, frame and zero-line triangles, labels, key swatches, each panel's trace area)."""
     from myoarm.host.render.text import _line_image
 
-    s = plot.series
     line = font_size + 4
-    width = max(2.0, font_size / 6.0)
-    panels = panel_rects(rect, len(s.joint_names))
-    tris = [rect_triangles(panels, PANEL_COLOUR)]
-    for p in panels:
-        tris.append(rect_triangles(_outline(p), FRAME_COLOUR))
+    panels = panel_rects(rect, len(joint_names))
+    tris = [rect_triangles(panels, PANEL_COLOUR),
+            rect_triangles([side for p in panels for side in _outline(p)], FRAME_COLOUR)]
     labels: list[tuple[tuple[int, int], str]] = []
     keys = []
 
@@ -227,36 +277,32 @@ def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
         return lines
 
     # activations: 0 … 1
-    lines = title(panels[0], f"activation, last {plot.span_s:g} s",
+    lines = title(panels[0], f"activation, last {span_s:g} s",
                   [(n, MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)])
-                   for k, n in enumerate(s.muscle_names)])
-    area = plot_area(panels[0], line * lines)
-    n_pts = int(area[2])
+                   for k, n in enumerate(muscle_names)])
+    areas = [plot_area(panels[0], line * lines)]
     for level in (0.5,):
-        tris.append(rect_triangles([(area[0], area[1] + area[3] * (1 - level), area[2], 1)],
+        a = areas[0]
+        tris.append(rect_triangles([(a[0], _row(a[1] + a[3] * (1 - level)), a[2], 1)],
                                    ZERO_COLOUR))
-    for k in range(s.activation.shape[1]):
-        pts = trace_points(s.t, s.activation[:, k], plot.now, plot.span_s, area, 0.0, 1.0,
-                           n_pts)
-        tris.append(thick_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
-    # per joint: ID torque and servo torque, ± the joint's range
-    for j, name in enumerate(s.joint_names):
-        panel = panels[1 + j]
-        r = s.torque_range[j]
-        entries = [("ID", ID_COLOUR)] + ([("servo", SERVO_COLOUR)]
-                                         if s.servo_torque is not None else [])
-        area = plot_area(panel, line * title(panel, f"τ {name} ±{r:g} N·m", entries))
-        tris.append(rect_triangles([(area[0], area[1] + 0.5 * area[3], area[2], 1)],
-                                   ZERO_COLOUR))
-        if s.servo_torque is not None:
-            pts = trace_points(s.t, s.servo_torque[:, j], plot.now, plot.span_s, area, -r, r,
-                               n_pts)
-            tris.append(thick_line(pts, width, (*SERVO_COLOUR, 1.0)))
-        pts = trace_points(s.t, s.torque[:, j], plot.now, plot.span_s, area, -r, r, n_pts)
-        tris.append(thick_line(pts, width, (*ID_COLOUR, 1.0)))
+    # per joint: ± the joint's range
+    for j, name in enumerate(joint_names):
+        entries = [("ID", ID_COLOUR)] + ([("servo", SERVO_COLOUR)] if servo else [])
+        a = plot_area(panels[1 + j],
+                      line * title(panels[1 + j], f"τ {name} ±{torque_range[j]:g} N·m", entries))
+        areas.append(a)
+        tris.append(rect_triangles([(a[0], _row(a[1] + 0.5 * a[3]), a[2], 1)], ZERO_COLOUR))
     swatches = [rect_triangles([k], (*rgb, 1.0)) for k, rgb in keys]
-    return ChartLayout(np.concatenate(tris), tuple(labels),
-                       np.concatenate(swatches) if swatches else np.zeros((0, 6), np.float32))
+    out = (np.concatenate(tris),
+           np.concatenate(swatches) if swatches else np.zeros((0, 6), np.float32))
+    for arr in out:
+        arr.setflags(write=False)  # cached, shared by every frame
+    return out[0], tuple(labels), out[1], tuple(areas)
+
+
+def _row(y: float) -> float:
+    """A 1-px line's top edge on a whole pixel row: one crisp row, not two half-covered."""
+    return float(np.floor(y + 0.5))
 
 
 def labels_image(labels, size: tuple[int, int], origin, font_size: int) -> np.ndarray:
