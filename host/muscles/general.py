@@ -177,11 +177,14 @@ class GeneralStream:
         self.tau_full = np.zeros(nj)
         self.scratch = (np.empty(m), np.empty((m, nj)), np.empty(nj),
                         np.empty((nj, MAX_EXPONENT + 1)), np.empty(nj),
-                        np.empty(m, dtype=np.int64), np.empty(m), np.empty(m))
+                        np.empty(m, dtype=np.int64), np.empty(m), np.empty(m),
+                        np.empty(m), np.empty(m))
+        self.carried = np.zeros(1, dtype=np.int64)  # the passive states of self.before kept
         self.lm_before = np.full(m, np.nan)
 
     def reset(self) -> None:
         self.lm_before[:] = np.nan
+        self.carried[0] = 0
 
     def step(self, q, qd, qdd, dt: float, allocate):
         """(tau, out, flags) of one sample; dt = 0 for the first."""
@@ -192,7 +195,7 @@ class GeneralStream:
         self.tau_full[p.moving] = tau[0]
         general_stage(0, p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd,
                       p.sg, p.tb, p.tstart, p.rows, self.theta, self.before, dt, self.tau_full,
-                      out, flags, agonist, self.code, self.fv, *self.scratch)
+                      out, flags, agonist, self.code, self.fv, *self.scratch, self.carried)
         kernel.activation_stage(0, p.mp, self.fv, dt, self.lm_before, out, flags, agonist,
                                 self.code)
         self.before[p.moving] = q

@@ -92,7 +92,8 @@ def geometry_stage(n, mp, mjoint, theta, tau, out, flags, agonist, method, fv_mo
 
 @njit(cache=True)
 def passive_stage(n, k, mp, length, moment, out, flags, agonist):
-    """Step 1 for muscle k of sample n at path length `length` and moment arm `moment`."""
+    """Step 1 for muscle k of sample n at path length `length` and moment arm `moment`; returns
+    the equilibrium's outcome."""
     p = mp[k]
     o = out[n, k]
     o[LMT] = length
@@ -104,6 +105,7 @@ def passive_stage(n, k, mp, length, moment, out, flags, agonist):
     o[FT] = f * p[F0]
     agonist[n, k] = False
     flags[n, k] = F_SLACK if outcome == SLACK else (F_RUPTURE if outcome == RUPTURE else 0)
+    return outcome
 
 
 @njit(cache=True)

@@ -82,12 +82,16 @@ def all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, le
 @njit(cache=True)
 def general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows, theta,
                   theta_before, dt, tau_full, out, flags, agonist, method, fv_model, lengths,
-                  arms, qloc, powers, r, pullers, lm_before, vel):
-    """Stage 1 of sample n (out[n], flags[n], agonist[n]); theta_before: the angles dt before."""
+                  arms, qloc, powers, r, pullers, lm_before, vel, carry, passive_now, carried):
+    """Stage 1 of sample n (out[n], flags[n], agonist[n]); theta_before: the angles dt before.
+    carry (m,): the passive fiber lengths at theta_before (NaN where the equilibrium failed)
+    when carried[0] is 1 (the sample before was the last call), else recomputed; on return
+    they are this sample's, carried[0] = 1."""
     all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, lengths, arms,
               qloc, powers, r)
     for k in range(mp.shape[0]):
-        passive_stage(n, k, mp, lengths[k], arms[k, first[k]], out, flags, agonist)
+        outcome = passive_stage(n, k, mp, lengths[k], arms[k, first[k]], out, flags, agonist)
+        passive_now[k] = out[n, k, LM] if outcome == OK else math.nan
     if method == METHOD_THESIS:
         joint_stage(n, mp, mjoint, theta, tau_full, out, flags, agonist, method, fv_model,
                     theta_before, dt, pullers, lm_before)
@@ -96,17 +100,23 @@ def general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tst
     for k in range(mp.shape[0]):
         vel[k] = 0.0
     if dt > 0.0:
-        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta_before, lengths,
-                  arms, qloc, powers, r)
+        if carried[0] == 0:  # else the sample before left them: the same numbers, one path less
+            all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta_before,
+                      lengths, arms, qloc, powers, r)
+            for k in range(mp.shape[0]):
+                p = mp[k]
+                _, lm, _, _, outcome = passive_equilibrium(lengths[k], p[L0M], p[L0T], p[W])
+                carry[k] = lm if outcome == OK else math.nan
+            all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, lengths,
+                      arms, qloc, powers, r)
         for k in range(mp.shape[0]):
-            p = mp[k]
-            _, lm, _, _, outcome = passive_equilibrium(lengths[k], p[L0M], p[L0T], p[W])
             now = out[n, k, LM]
-            if outcome == OK and not math.isnan(lm) and not math.isnan(now):
-                vel[k] = (now - lm) / dt / p[V0]
-        all_paths(mp, kind, mjoint, ex, co, start, pj, pd, sg, tb, tstart, theta, lengths, arms,
-              qloc, powers, r)
+            if not math.isnan(carry[k]) and not math.isnan(now):
+                vel[k] = (now - carry[k]) / dt / mp[k, V0]
     coupled_share(n, mp, arms, rows, tau_full, out, flags, agonist, fv_model, vel)
+    for k in range(mp.shape[0]):
+        carry[k] = passive_now[k]
+    carried[0] = 1
 
 
 @njit(cache=True, parallel=True)
@@ -130,6 +140,9 @@ def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart
         pullers = np.empty(m, dtype=np.int64)
         lm_before = np.empty(m)
         vel = np.empty(m)
+        carry = np.empty(m)
+        passive_now = np.empty(m)
+        carried = np.zeros(1, dtype=np.int64)  # a chunk's first sample computes its own
         for n in range(chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK)):
             dt = 0.0
             for j in range(moving.shape[0]):
@@ -142,4 +155,5 @@ def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart
             general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
                           theta,
                           before, dt, tau_full, out, flags, agonist, method, fv_model, lengths,
-                          arms, qloc, powers, r, pullers, lm_before, vel)
+                          arms, qloc, powers, r, pullers, lm_before, vel, carry, passive_now,
+                          carried)
