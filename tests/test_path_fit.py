@@ -68,3 +68,22 @@ def test_a_smooth_path_fits_within_the_tolerance_and_a_kink_does_not():
 
     fit = fit_path(_samples(fit_q, kinked, kinked_grad), _samples(check_q, kinked, kinked_grad))
     assert not fit.met and fit.arm_error > 1e-4
+
+
+def test_a_jump_in_the_sampled_path_is_found_and_a_corner_is_not():
+    from myoarm.host.muscles.path_fit import JUMP_M, find_jumps
+
+    x = np.linspace(-1.0, 1.0, 41)
+    corner = 0.2 + 0.02 * np.maximum(x - 0.3, 0.0) ** 2  # a wrap corner: r's slope jumps
+    r = -0.04 * np.maximum(x - 0.3, 0.0)
+    assert find_jumps([x], corner, r[:, None]) == ()
+    step = corner + np.where(x > 0.52, 2e-3, 0.0)  # and a 2 mm step between 0.5 and 0.55
+    (jump,) = find_jumps([x], step, r[:, None])
+    assert (jump.joint, jump.lower, jump.upper) == (0, x[30], x[31])
+    assert jump.size_m == pytest.approx(2e-3, abs=1e-6) and jump.size_m > JUMP_M
+    # two joints: the step along the first at every value of the second, named once
+    y = np.linspace(0.0, 2.0, 9)
+    lengths = step[:, None] + 0.01 * y[None, :]
+    arms = np.stack([np.repeat(r[:, None], y.size, 1), np.full((x.size, y.size), -0.01)], -1)
+    (jump,) = find_jumps([x, y], lengths, arms)
+    assert (jump.joint, jump.lower) == (0, x[30])

@@ -30,10 +30,14 @@ def toml_string(s: str) -> str:
 
 def fit_lines(arm: ImportedArm) -> list[str]:
     """One line per muscle: the joints it crosses, the fit (degree or grid), the largest
-    errors."""
+    errors, and where the model's own path jumps (path_fit.find_jumps)."""
     return [f"{m.name}: over {', '.join(m.crossed)}, {m.fit.describe()}: length "
             f"{m.fit.length_error:.2e} m, moment arm {m.fit.arm_error:.2e} m"
             f"{'' if m.fit.met else ' (above ' + format(m.fit.tolerance, 'g') + ' m)'}"
+            + "".join(f"; the model's path jumps {j.size_m * 1e3:+.2f} mm between "
+                      f"{m.crossed[j.joint]} {math.degrees(j.lower):.1f}° and "
+                      f"{math.degrees(j.upper):.1f}° (no continuous path follows it)"
+                      for j in m.fit.jumps)
             for m in arm.muscles]
 
 

@@ -17,6 +17,7 @@ centres) is within the tolerance. numpy only: the samples come from wherever the
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,6 +36,21 @@ SPLINE_MAX_POINTS = {1: 257, 2: 65, 3: 17}  # per crossed joint; beyond: the fin
 # between them (arm26's BRA: 9.9e-5 m there, 1.3e-4 m on another grid): refine to this share
 SPLINE_MARGIN = 0.5
 POLYNOMIAL, SPLINE = "polynomial", "spline"
+# m: a length change between neighbouring fit samples this far from what their moment arms
+# give (trapezoid rule) is a jump, not a corner: at a wrap corner the rule is off by ~1e-5 m
+JUMP_M = 5e-4
+
+
+@dataclass(frozen=True)
+class PathJump:
+    """Where the sampled path's length jumps: along crossed joint `joint` (its index among the
+    crossed joints), between angles `lower` and `upper` (rad, neighbouring fit samples), by
+    `size_m` (the largest over the other joints' samples, signed)."""
+
+    joint: int
+    lower: float
+    upper: float
+    size_m: float
 
 
 @dataclass(frozen=True)
@@ -48,6 +64,7 @@ class PathFit:
     met: bool  # both errors within the tolerance
     kind: str = POLYNOMIAL  # or SPLINE: then exponents, coefficients are empty, degree 3
     spline: SplinePath | None = None
+    jumps: tuple[PathJump, ...] = ()  # the sampled path's own jumps (find_jumps)
 
     @property
     def path(self) -> PolynomialPath | SplinePath:
@@ -215,17 +232,42 @@ def fit_spline(sample: Sampler, lower, upper, *, tolerance: float = TOLERANCE_M,
             intervals[k] *= 2
 
 
+def find_jumps(axes, lengths: np.ndarray, arms: np.ndarray) -> tuple[PathJump, ...]:
+    """The jumps of a path sampled on the grid `axes` (a 1-D array of angles per crossed
+    joint; lengths (n_1, …, n_d), arms (n_1, …, n_d, d)): neighbours along a joint whose
+    length change misses −(r_a + r_b)/2 · Δq by more than JUMP_M. A continuous path (which
+    every fit is) cannot follow them."""
+    jumps = []
+    for k, x in enumerate(axes):
+        dq = np.diff(x)
+        change = np.moveaxis(np.diff(lengths, axis=k), k, -1)
+        r = np.moveaxis(arms[..., k], k, -1)
+        miss = (change + 0.5 * (r[..., 1:] + r[..., :-1]) * dq).reshape(-1, dq.size)
+        worst = np.take_along_axis(miss, np.abs(miss).argmax(axis=0)[None], 0)[0]
+        jumps += [PathJump(k, float(x[i]), float(x[i + 1]), float(worst[i]))
+                  for i in np.flatnonzero(np.abs(worst) > JUMP_M)]
+    return tuple(jumps)
+
+
 def fit_any(sample: Sampler, lower, upper, kind: str = "auto", *,
             tolerance: float = TOLERANCE_M) -> PathFit:
     """`kind` polynomial (fit_path on its grids), spline (fit_spline), or auto: the polynomial
     where it meets `tolerance`, else the spline where it does, else the one whose larger error
-    is the smaller (a path that jumps, as OpenSim's does at some poses, defeats both)."""
+    is the smaller (a path that jumps, as OpenSim's does at some poses, defeats both). The
+    fit carries the jumps find_jumps sees on the polynomial's fit grid."""
+    fit_q, check_q = grids(lower, upper)
+    fit_samples = sample(fit_q)
+    d = len(lower)
+    axes = [np.unique(fit_q[:, k]) for k in range(d)]
+    shape = tuple(a.size for a in axes)
+    jumps = find_jumps(axes, fit_samples[0].reshape(shape), fit_samples[1].reshape(shape + (d,)))
+    chosen = None
     if kind != SPLINE:
-        fit_q, check_q = grids(lower, upper)
-        poly = fit_path((fit_q, *sample(fit_q)), (check_q, *sample(check_q)))
+        poly = fit_path((fit_q, *fit_samples), (check_q, *sample(check_q)))
         if kind == POLYNOMIAL or _worst(poly) <= tolerance:
-            return poly
-    spline = fit_spline(sample, lower, upper, tolerance=tolerance)
-    if kind == SPLINE or _worst(spline) <= tolerance or _worst(spline) < _worst(poly):
-        return spline
-    return poly
+            chosen = poly
+    if chosen is None:
+        spline = fit_spline(sample, lower, upper, tolerance=tolerance)
+        best = (kind == SPLINE or _worst(spline) <= tolerance or _worst(spline) < _worst(poly))
+        chosen = spline if best else poly
+    return dataclasses.replace(chosen, jumps=jumps)
