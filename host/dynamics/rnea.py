@@ -126,32 +126,41 @@ def rnea_sample(lengths, coms, masses, inertias, gy, gz, payload, theta, thetad,
         wd -= thetadd[i]
 
 
+@numba.njit(cache=True)
+def _rnea_range(
+    lengths, coms, masses, inertias, gy, gz, payload, fixed_angles, moving, q, qd, qdd, out,
+    start, stop
+):
+    """out[k] = moving-joint torques of samples start ≤ k < stop, one after the other."""
+    n_joints = fixed_angles.shape[0]
+    dof = moving.shape[0]
+    theta = fixed_angles.copy()
+    thetad = np.zeros(n_joints)
+    thetadd = np.zeros(n_joints)
+    tau = np.empty(n_joints)
+    for k in range(start, stop):
+        for j in range(dof):
+            mj = moving[j]
+            theta[mj] = q[k, j]
+            thetad[mj] = qd[k, j]
+            thetadd[mj] = qdd[k, j]
+        rnea_sample(
+            lengths, coms, masses, inertias, gy, gz, payload, theta, thetad, thetadd, tau
+        )
+        for j in range(dof):
+            out[k, j] = tau[moving[j]]
+
+
 @numba.njit(parallel=True, cache=True)
 def _rnea_batch(
     lengths, coms, masses, inertias, gy, gz, payload, fixed_angles, moving, q, qd, qdd, out
 ):
     """out[k] = moving-joint torques of sample k; q, qd, qdd, out are (N, dof)."""
     n_samples = q.shape[0]
-    n_joints = fixed_angles.shape[0]
-    dof = moving.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in numba.prange(n_chunks):
-        theta = fixed_angles.copy()
-        thetad = np.zeros(n_joints)
-        thetadd = np.zeros(n_joints)
-        tau = np.empty(n_joints)
-        stop = min(n_samples, (chunk + 1) * _CHUNK)
-        for k in range(chunk * _CHUNK, stop):
-            for j in range(dof):
-                mj = moving[j]
-                theta[mj] = q[k, j]
-                thetad[mj] = qd[k, j]
-                thetadd[mj] = qdd[k, j]
-            rnea_sample(
-                lengths, coms, masses, inertias, gy, gz, payload, theta, thetad, thetadd, tau
-            )
-            for j in range(dof):
-                out[k, j] = tau[moving[j]]
+        _rnea_range(lengths, coms, masses, inertias, gy, gz, payload, fixed_angles, moving,
+                    q, qd, qdd, out, chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK))
 
 
 def _as_samples(x: np.ndarray, dof: int, name: str) -> np.ndarray:
@@ -195,5 +204,8 @@ def inverse_dynamics(
     p = rnea_params(arm, env) if params is None else params
     moving = np.array(arm.moving, dtype=np.int64)
     out = np.empty_like(qs)
-    _rnea_batch(*p, fixed_angles(arm), moving, qs, qds, qdds, out)
+    if qs.shape[0] <= _CHUNK:  # one chunk: no parallel region (its start costs more than it)
+        _rnea_range(*p, fixed_angles(arm), moving, qs, qds, qdds, out, 0, qs.shape[0])
+    else:
+        _rnea_batch(*p, fixed_angles(arm), moving, qs, qds, qdds, out)
     return out[0] if single else out

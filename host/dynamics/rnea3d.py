@@ -173,28 +173,37 @@ def rnea3d_sample(axes, offsets, tip, coms, inertias, masses, gravity, payload,
         tau[i] = s[18] * nm[0] + s[19] * nm[1] + s[20] * nm[2]
 
 
+@numba.njit(cache=True)
+def _rnea3d_range(axes, offsets, tip, coms, inertias, masses, gravity, payload,
+                  fixed_angles, moving, q, qd, qdd, out, start, stop):
+    """out[k] for samples start ≤ k < stop, one after the other."""
+    nj = fixed_angles.shape[0]
+    dof = moving.shape[0]
+    theta = fixed_angles.copy()
+    thetad = np.zeros(nj)
+    thetadd = np.zeros(nj)
+    tau = np.empty(nj)
+    scratch = np.empty((nj + 1, 24))
+    for k in range(start, stop):
+        for j in range(dof):
+            theta[moving[j]] = q[k, j]
+            thetad[moving[j]] = qd[k, j]
+            thetadd[moving[j]] = qdd[k, j]
+        rnea3d_sample(axes, offsets, tip, coms, inertias, masses, gravity, payload,
+                      theta, thetad, thetadd, tau, scratch)
+        for j in range(dof):
+            out[k, j] = tau[moving[j]]
+
+
 @numba.njit(parallel=True, cache=True)
 def _rnea3d_batch(axes, offsets, tip, coms, inertias, masses, gravity, payload,
                   fixed_angles, moving, q, qd, qdd, out):
     n_samples = q.shape[0]
-    nj = fixed_angles.shape[0]
-    dof = moving.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in numba.prange(n_chunks):
-        theta = fixed_angles.copy()
-        thetad = np.zeros(nj)
-        thetadd = np.zeros(nj)
-        tau = np.empty(nj)
-        scratch = np.empty((nj + 1, 24))
-        for k in range(chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK)):
-            for j in range(dof):
-                theta[moving[j]] = q[k, j]
-                thetad[moving[j]] = qd[k, j]
-                thetadd[moving[j]] = qdd[k, j]
-            rnea3d_sample(axes, offsets, tip, coms, inertias, masses, gravity, payload,
-                          theta, thetad, thetadd, tau, scratch)
-            for j in range(dof):
-                out[k, j] = tau[moving[j]]
+        _rnea3d_range(axes, offsets, tip, coms, inertias, masses, gravity, payload,
+                      fixed_angles, moving, q, qd, qdd, out, chunk * _CHUNK,
+                      min(n_samples, (chunk + 1) * _CHUNK))
 
 
 def inverse_dynamics_3d(arm: Arm, env: Environment, q: np.ndarray, qd: np.ndarray,
@@ -204,5 +213,8 @@ def inverse_dynamics_3d(arm: Arm, env: Environment, q: np.ndarray, qd: np.ndarra
     fixed = np.array([j.angle if j.fixed else 0.0 for j in arm.joints], dtype=np.float64)
     moving = np.array(arm.moving, dtype=np.int64)
     out = np.empty_like(q)
-    _rnea3d_batch(*p, fixed, moving, q, qd, qdd, out)
+    if q.shape[0] <= _CHUNK:  # one chunk: no parallel region (its start costs more than it)
+        _rnea3d_range(*p, fixed, moving, q, qd, qdd, out, 0, q.shape[0])
+    else:
+        _rnea3d_batch(*p, fixed, moving, q, qd, qdd, out)
     return out

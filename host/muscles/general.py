@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from myoarm.host.dynamics.rnea import inverse_dynamics
+from myoarm.host.dynamics.rnea import inverse_dynamics, rnea_params
+from myoarm.host.dynamics.rnea3d import rnea3d_params
 from myoarm.host.errors import InputError
 from myoarm.host.model.arm import Arm, Environment, SplinePath
 from myoarm.host.muscles import kernel
@@ -180,6 +181,8 @@ class GeneralStream:
                         np.empty(m, dtype=np.int64), np.empty(m), np.empty(m),
                         np.empty(m), np.empty(m))
         self.carried = np.zeros(1, dtype=np.int64)  # the passive states of self.before kept
+        # the arm packed for inverse dynamics once, not at every sample
+        self.id_params = rnea_params(arm, env) if arm.planar else rnea3d_params(arm, env)
         self.lm_before = np.full(m, np.nan)
 
     def reset(self) -> None:
@@ -189,7 +192,8 @@ class GeneralStream:
     def step(self, q, qd, qdd, dt: float, allocate):
         """(tau, out, flags) of one sample; dt = 0 for the first."""
         p = self.p
-        tau = inverse_dynamics(self.arm, self.env, q[None], qd[None], qdd[None])
+        tau = inverse_dynamics(self.arm, self.env, q[None], qd[None], qdd[None],
+                               params=self.id_params)
         _, out, flags, agonist = allocate(1, len(self.arm.muscles), self.arm.dof)
         self.theta[p.moving] = q
         self.tau_full[p.moving] = tau[0]
