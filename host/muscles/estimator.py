@@ -231,10 +231,10 @@ def estimate_model(model: EstimatorModel, t, q, qd, qdd,
         return _states(t, q, qd, qdd, tau, out, flags)
     p, r = model, model.rnea
     tau, out, flags, agonist = _allocate(t.size, len(arm.muscles), arm.dof)
-    kernel.batch_geometry(r.lengths, r.coms, r.masses, r.inertias, r.gravity_y, r.gravity_z,
-                          r.payload, p.mp, p.mjoint, p.fixed_angles, p.moving, t, q, qd, qdd,
-                          tau, out, flags, agonist, method, fv)
-    kernel.batch_activation(p.mp, fv, t, out, flags, agonist, method)
+    kernel.geometry(r.lengths, r.coms, r.masses, r.inertias, r.gravity_y, r.gravity_z,
+                    r.payload, p.mp, p.mjoint, p.fixed_angles, p.moving, t, q, qd, qdd, tau,
+                    out, flags, agonist, method, fv)
+    kernel.activation(p.mp, fv, t, out, flags, agonist, method)
     return _states(t, q, qd, qdd, tau, out, flags)
 
 

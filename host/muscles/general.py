@@ -24,7 +24,7 @@ from myoarm.host.muscles.kernel_general import (
     POLYNOMIAL,
     SPLINE,
     SURFACE,
-    general_batch,
+    general,
     general_stage,
 )
 from myoarm.host.muscles.paths import (
@@ -158,10 +158,10 @@ def estimate_general(arm: Arm, env: Environment, t, q, qd, qdd, method: int, fv:
     p = pack_general(arm)
     tau = inverse_dynamics(arm, env, q, qd, qdd)
     _, out, flags, agonist = allocate(t.size, len(arm.muscles), arm.dof)
-    general_batch(p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd, p.sg, p.tb,
-                  p.tstart, p.rows, p.fixed_angles, p.moving, t, q, np.ascontiguousarray(tau),
-                  out, flags, agonist, code, fv)
-    kernel.batch_activation(p.mp, fv, t, out, flags, agonist, code)
+    general(p.mp, p.kind, p.mjoint, p.first, p.ex, p.co, p.start, p.pj, p.pd, p.sg, p.tb,
+            p.tstart, p.rows, p.fixed_angles, p.moving, t, q, np.ascontiguousarray(tau), out,
+            flags, agonist, code, fv)
+    kernel.activation(p.mp, fv, t, out, flags, agonist, code)
     return tau, out, flags
 
 

@@ -238,36 +238,73 @@ def _fill(theta_row, thetad_row, thetadd_row, moving, q, qd, qdd):
         thetadd_row[moving[j]] = qdd[j]
 
 
+@njit(cache=True)
+def geometry_range(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
+                   mp, mjoint, fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist,
+                   method, fv_model, start, stop):
+    """Inverse dynamics and stage 1 of samples start ≤ n < stop, one after the other."""
+    n_joints = fixed_angles.shape[0]
+    n_muscles = mp.shape[0]
+    theta = fixed_angles.copy()
+    theta_before = fixed_angles.copy()
+    thetad = np.zeros(n_joints)
+    thetadd = np.zeros(n_joints)
+    tau_full = np.empty(n_joints)
+    pullers = np.empty(n_muscles, dtype=np.int64)
+    lm_before = np.empty(n_muscles)
+    for n in range(start, stop):
+        _fill(theta, thetad, thetadd, moving, q[n], qd[n], qdd[n])
+        dt = 0.0
+        if n > 0:
+            dt = t[n] - t[n - 1]
+            for j in range(moving.shape[0]):
+                theta_before[moving[j]] = q[n - 1, j]
+        rnea_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
+                    theta, thetad, thetadd, tau_full)
+        geometry_stage(n, mp, mjoint, theta, tau_full, out, flags, agonist, method,
+                       fv_model, theta_before, dt, pullers, lm_before)
+        for j in range(moving.shape[0]):
+            tau[n, j] = tau_full[moving[j]]
+
+
 @njit(cache=True, parallel=True)
 def batch_geometry(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
                    mp, mjoint, fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist,
                    method, fv_model):
     """Inverse dynamics and stage 1 over all samples; tau (N, dof) gets the moving joints'."""
     n_samples = q.shape[0]
-    n_joints = fixed_angles.shape[0]
-    n_muscles = mp.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in prange(n_chunks):
-        theta = fixed_angles.copy()
-        theta_before = fixed_angles.copy()
-        thetad = np.zeros(n_joints)
-        thetadd = np.zeros(n_joints)
-        tau_full = np.empty(n_joints)
-        pullers = np.empty(n_muscles, dtype=np.int64)
-        lm_before = np.empty(n_muscles)
-        for n in range(chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK)):
-            _fill(theta, thetad, thetadd, moving, q[n], qd[n], qdd[n])
+        geometry_range(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload, mp,
+                       mjoint, fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist,
+                       method, fv_model, chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK))
+
+
+def geometry(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload, mp, mjoint,
+             fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist, method,
+             fv_model) -> None:
+    """batch_geometry's work; one chunk or less without a parallel region, whose start costs
+    more than such work."""
+    args = (rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload, mp, mjoint,
+            fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist, method, fv_model)
+    if q.shape[0] <= _CHUNK:
+        geometry_range(*args, 0, q.shape[0])
+    else:
+        batch_geometry(*args)
+
+
+@njit(cache=True)
+def activation_range(mp, fv_model, t, out, flags, agonist, method, start, stop):
+    """Stage 2 of samples start ≤ n < stop, one after the other."""
+    before = np.empty(mp.shape[0])
+    for n in range(start, stop):
+        if n == 0:
+            before[:] = math.nan
             dt = 0.0
-            if n > 0:
-                dt = t[n] - t[n - 1]
-                for j in range(moving.shape[0]):
-                    theta_before[moving[j]] = q[n - 1, j]
-            rnea_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
-                        theta, thetad, thetadd, tau_full)
-            geometry_stage(n, mp, mjoint, theta, tau_full, out, flags, agonist, method,
-                           fv_model, theta_before, dt, pullers, lm_before)
-            for j in range(moving.shape[0]):
-                tau[n, j] = tau_full[moving[j]]
+        else:
+            before[:] = out[n - 1, :, LM]
+            dt = t[n] - t[n - 1]
+        activation_stage(n, mp, fv_model, dt, before, out, flags, agonist, method)
 
 
 @njit(cache=True, parallel=True)
@@ -275,15 +312,16 @@ def batch_activation(mp, fv_model, t, out, flags, agonist, method):
     n_samples = t.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in prange(n_chunks):
-        before = np.empty(mp.shape[0])
-        for n in range(chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK)):
-            if n == 0:
-                before[:] = math.nan
-                dt = 0.0
-            else:
-                before[:] = out[n - 1, :, LM]
-                dt = t[n] - t[n - 1]
-            activation_stage(n, mp, fv_model, dt, before, out, flags, agonist, method)
+        activation_range(mp, fv_model, t, out, flags, agonist, method, chunk * _CHUNK,
+                         min(n_samples, (chunk + 1) * _CHUNK))
+
+
+def activation(mp, fv_model, t, out, flags, agonist, method) -> None:
+    """batch_activation's work; one chunk or less without a parallel region (as geometry)."""
+    if t.shape[0] <= _CHUNK:
+        activation_range(mp, fv_model, t, out, flags, agonist, method, 0, t.shape[0])
+    else:
+        batch_activation(mp, fv_model, t, out, flags, agonist, method)
 
 
 @njit(cache=True)

@@ -119,41 +119,60 @@ def general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tst
     carried[0] = 1
 
 
-@njit(cache=True, parallel=True)
-def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
-                  fixed_angles, moving,
-                  t, q, tau, out, flags, agonist, method, fv_model):
-    """Stage 1 over all samples; q, tau (N, dof): angles and (precomputed) torques."""
-    n_samples = q.shape[0]
+@njit(cache=True)
+def general_range(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+                  fixed_angles, moving, t, q, tau, out, flags, agonist, method, fv_model,
+                  lo, hi):
+    """Stage 1 of samples lo ≤ n < hi, one after the other."""
     nj = fixed_angles.shape[0]
     m = mp.shape[0]
+    theta = fixed_angles.copy()
+    before = fixed_angles.copy()
+    tau_full = np.zeros(nj)
+    lengths = np.empty(m)
+    arms = np.empty((m, nj))
+    qloc = np.empty(nj)
+    powers = np.empty((nj, MAX_EXPONENT + 1))
+    r = np.empty(nj)
+    pullers = np.empty(m, dtype=np.int64)
+    lm_before = np.empty(m)
+    vel = np.empty(m)
+    carry = np.empty(m)
+    passive_now = np.empty(m)
+    carried = np.zeros(1, dtype=np.int64)  # the first sample computes its own
+    for n in range(lo, hi):
+        dt = 0.0
+        for j in range(moving.shape[0]):
+            theta[moving[j]] = q[n, j]
+            tau_full[moving[j]] = tau[n, j]
+            if n > 0:
+                before[moving[j]] = q[n - 1, j]
+        if n > 0:
+            dt = t[n] - t[n - 1]
+        general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+                      theta, before, dt, tau_full, out, flags, agonist, method, fv_model,
+                      lengths, arms, qloc, powers, r, pullers, lm_before, vel, carry,
+                      passive_now, carried)
+
+
+@njit(cache=True, parallel=True)
+def general_batch(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+                  fixed_angles, moving, t, q, tau, out, flags, agonist, method, fv_model):
+    """Stage 1 over all samples; q, tau (N, dof): angles and (precomputed) torques."""
+    n_samples = q.shape[0]
     n_chunks = (n_samples + _CHUNK - 1) // _CHUNK
     for chunk in prange(n_chunks):
-        theta = fixed_angles.copy()
-        before = fixed_angles.copy()
-        tau_full = np.zeros(nj)
-        lengths = np.empty(m)
-        arms = np.empty((m, nj))
-        qloc = np.empty(nj)
-        powers = np.empty((nj, MAX_EXPONENT + 1))
-        r = np.empty(nj)
-        pullers = np.empty(m, dtype=np.int64)
-        lm_before = np.empty(m)
-        vel = np.empty(m)
-        carry = np.empty(m)
-        passive_now = np.empty(m)
-        carried = np.zeros(1, dtype=np.int64)  # a chunk's first sample computes its own
-        for n in range(chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK)):
-            dt = 0.0
-            for j in range(moving.shape[0]):
-                theta[moving[j]] = q[n, j]
-                tau_full[moving[j]] = tau[n, j]
-                if n > 0:
-                    before[moving[j]] = q[n - 1, j]
-            if n > 0:
-                dt = t[n] - t[n - 1]
-            general_stage(n, mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
-                          theta,
-                          before, dt, tau_full, out, flags, agonist, method, fv_model, lengths,
-                          arms, qloc, powers, r, pullers, lm_before, vel, carry, passive_now,
-                          carried)
+        general_range(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+                      fixed_angles, moving, t, q, tau, out, flags, agonist, method, fv_model,
+                      chunk * _CHUNK, min(n_samples, (chunk + 1) * _CHUNK))
+
+
+def general(mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+            fixed_angles, moving, t, q, tau, out, flags, agonist, method, fv_model) -> None:
+    """general_batch's work; one chunk or less without a parallel region (kernel.geometry)."""
+    args = (mp, kind, mjoint, first, ex, co, start, pj, pd, sg, tb, tstart, rows,
+            fixed_angles, moving, t, q, tau, out, flags, agonist, method, fv_model)
+    if q.shape[0] <= _CHUNK:
+        general_range(*args, 0, q.shape[0])
+    else:
+        general_batch(*args)
