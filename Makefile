@@ -65,6 +65,6 @@ system-deps:
 		apt-get update -qq && apt-get install -y -qq $(SYSTEM_PACKAGES); \
 	fi
 
-clean:  # also numba's on-disk caches: a caller's cache does not notice a callee's change
-	rm -rf out .pytest_cache
+clean:  # also numba's on-disk caches (host/__pycache__/numba-*, and any from before them)
+	rm -rf out .pytest_cache host/__pycache__/numba-*
 	find host sim bench -name '*.nbi' -delete -o -name '*.nbc' -delete
