@@ -15,9 +15,12 @@ measurement's floor).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import io
 import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager as ContextManager
 from pathlib import Path
 from typing import Any
 
@@ -55,8 +58,21 @@ def true_arm_text(point_kg: float, forearm_kg: float) -> str:
             "coulomb_friction_nm = 0.5\nviscous_friction_nm_s = 0.02\ncurrent_offset_a = 0.01\n")
 
 
-def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7) -> dict[str, Any]:
-    """Run the whole chain in `folder`; the figures (see run())."""
+@contextlib.contextmanager
+def served_by_sim_serve(true_path: Path, truth_path: Path, seed: int) -> Iterator[str]:
+    """`myoarm sim serve --arm TRUE --env B --truth TRUTH --seed SEED` on a pty: its port."""
+    from myoarm.sim.process import SimProcess
+
+    with SimProcess(["--arm", str(true_path), "--env", "B", "--truth", str(truth_path),
+                     "--force", "--seed", str(seed)]) as sim:
+        yield sim.port
+
+
+def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7,
+            serve: Callable[[Path, Path, int], ContextManager[str]] = served_by_sim_serve,
+            ) -> dict[str, Any]:
+    """Run the whole chain in `folder`; the figures (see run()). `serve(true arm file, truth
+    file, seed)` serves the true arm in env B, recording its truth, and gives the bus port."""
     import numpy as np
 
     from myoarm.host.config import load_arm, load_environment
@@ -70,7 +86,6 @@ def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7) -> 
     from myoarm.host.live.stopped import StopCause
     from myoarm.host.model.arm import Actuator
     from myoarm.host.recording.reader import read_log
-    from myoarm.sim.process import SimProcess
 
     folder.mkdir(parents=True, exist_ok=True)
     true_path = folder / "true.toml"
@@ -79,8 +94,7 @@ def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7) -> 
     nominal = load_arm("servo-arm")
     fitted_path = folder / "fitted.toml"
     chatter = io.StringIO()
-    with SimProcess(["--arm", str(true_path), "--env", "B", "--truth", str(truth_path),
-                     "--force", "--seed", str(seed)]) as sim:
+    with serve(true_path, truth_path, seed) as port:
         for motion, arm, log in (("identify", "servo-arm", "identify.jsonl"),
                                  ("servo-demo", None, "demo.jsonl")):
             if arm is None:  # the second run: with the arm just fitted
@@ -94,7 +108,7 @@ def measure(folder: Path, point_kg: float, forearm_kg: float, seed: int = 7) -> 
                 write_report(ident, folder / "report" / "identify.json",
                              folder / "report" / "current.png", fitted_path)
                 arm = str(fitted_path)
-            outcome = run_session(LiveRequest(sim=False, port=sim.port, arm=arm, env="B",
+            outcome = run_session(LiveRequest(sim=False, port=port, arm=arm, env="B",
                                               motion=motion, log=folder / log), chatter)
             if outcome.result.stopped_by.cause is not StopCause.COMPLETED:
                 raise RuntimeError(f"the {motion} run stopped: {outcome.result.stopped_by}")

@@ -86,3 +86,28 @@ def one_error(capsys):
         assert err.count("\n") == 1 and err.startswith("myoarm: error:"), err
         return err
     return read
+
+
+def pytest_collection_modifyitems(config, items):  # noqa: ARG001 - pytest's hook signature
+    """Long tests first, so that pytest-xdist's workers do not end on one of them alone: the
+    modules that hold `slow` tests before the others (each module's tests kept together and in
+    order, for its fixtures; a module pinned to one worker first of all), and the examples'
+    sessions by their number of commands."""
+    modules: dict[str, list] = {}
+    for item in items:
+        modules.setdefault(item.nodeid.split("::")[0], []).append(item)
+
+    def session_size(item) -> int:
+        session = item.callspec.params.get("session") if hasattr(item, "callspec") else None
+        if session is None:
+            return 0
+        return -sum(1 for e in item.module.EXAMPLES if e.session == session)
+
+    def rank(group) -> tuple[bool, bool]:  # an xdist_group (one worker, all of it) first
+        return (not any(i.get_closest_marker("slow") for i in group),
+                not any(i.get_closest_marker("xdist_group") for i in group))
+
+    ordered = sorted(modules.values(), key=rank)
+    items[:] = [item for group in ordered
+                for item in (sorted(group, key=session_size)
+                             if group[0].nodeid.startswith("tests/test_examples.py") else group)]

@@ -21,7 +21,8 @@ COMMAND_START = re.compile(r"^(myoarm|xvfb-run|make) ")
 
 @dataclass(frozen=True)
 class Example:
-    session: str   # examples of one session share a folder and run in order
+    session: str   # examples of one session share a folder and run in order: an epilog, or
+                   # one `## ` section of a document
     where: str     # "README.md:38" or "myoarm fit-muscles --help"
     command: str
 
@@ -64,17 +65,29 @@ def help_examples() -> list[Example]:
     return found
 
 
+def anchor(heading: str) -> str:
+    """A heading's link target as GitHub makes it: "## 6. Find the servos: `myoarm scan`" →
+    "6-find-the-servos-myoarm-scan"."""
+    text = re.sub(r"[^\w\- ]", "", heading.lstrip("#").strip().lower())
+    return text.replace(" ", "-")
+
+
 def document_examples(path: Path) -> list[Example]:
+    """The examples of a document; each `## ` section is a session, named by its link
+    ("docs/hardware.md#9-first-run")."""
     found = []
     fenced = False
     name = str(path.relative_to(ROOT))
+    session = name
     for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
         text = line.strip()
         if text.startswith("```"):
             fenced = not fenced
+        elif not fenced and line.startswith("## "):
+            session = f"{name}#{anchor(line)}"
         elif fenced and COMMAND_START.match(text):
             command = re.split(r"\s+#\s", text, maxsplit=1)[0].strip()
-            found.append(Example(name, f"{name}:{number}", command))
+            found.append(Example(session, f"{name}:{number}", command))
     return found
 
 

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
 from sdk_retry import REALTIME, expect
 
@@ -128,6 +129,7 @@ def test_clear_multi_turn_as_robotis_example_does_it():
             port.closePort()
 
 
+@pytest.mark.timing  # the idle emulator's CPU: measured alone on the machine
 def test_a_full_bus_of_bare_servos_answers_every_ping_and_idles_lightly():
     """Every ID a bus can hold (0…252): the emulator's cost per packet and per physics step
     must not grow with the servos so much that the SDK's ~34 ms ping timeout passes (it

@@ -1,18 +1,22 @@
 """Every example a user is shown runs as shown: the epilogs of `--help` (every subcommand),
 README.md and docs/*.md (tests/doc_examples.py finds them).
 
-Each help text and each document is one session: a fresh folder in which its examples run
-in order, as a reader typing them would (a later one reads what an earlier one wrote). Where
-an example needs servos it gets the emulator:
+Each help text and each `## ` section of a document is one session: a fresh folder in which
+its examples run in order, as a reader typing them would (a later one reads what an earlier one
+wrote). What a reader brings from an earlier section is made the way that section makes it, and
+where an example needs servos it gets the emulator:
 
 - `/dev/ttyUSB0` (or `/dev/ttyACM0`, a U2D2's other name) is the port `sim` (an emulator
   started by the command);
 - `my-hardware.toml`, the reader's copy of the built-in hardware file, has its port set to
   `sim` (made with `myoarm configs copy hardware/xm430-pair` when the session has none yet);
+  `my-arm.toml` given to `--arm` is `myoarm configs copy arm/servo-arm`'s when the session has
+  none yet (docs/hardware.md#0-install makes both);
 - `<run>` is the session's newest log in out/live (one is recorded with
   `myoarm live --no-view` first when there is none);
 - a command that serves or shows a window until it is closed (`sim serve`, `view`,
-  `replay --view`, `live` with its window) runs under a virtual X server until it is up and
+  `replay --view`, `live` with its window) runs under a virtual X server until it is up (the
+  pty's line; `window: open…` once a first frame is shown, and a second more of frames) and
   (live) its run has ended, then gets Ctrl-C;
 - a hardware file the session wrote (e.g. by `configs from-lerobot`) has its port set to
   `sim` when a command takes it with `--hardware`;
@@ -47,11 +51,13 @@ BIN = Path(sys.executable).parent
 EXAMPLES = all_examples()
 SESSIONS = list(dict.fromkeys(example.session for example in EXAMPLES))
 HARDWARE_COPY = "my-hardware.toml"
+ARM_COPY = "my-arm.toml"
 LEROBOT_CALIBRATION = "my_koch.json"
 TIMEOUT_S = 900.0
 UP_TIMEOUT_S = 240.0
-WINDOW_UP_S = 20.0   # a window that fails to open exits well before this
 SERVING = "/dev/"    # the first line of sim serve: the pty
+SHOWN = "window: open"  # view and replay --view: the first frame is on the screen
+LINGER_S = 1.0       # frames drawn after that line before Ctrl-C: a crash in them fails the test
 
 
 def _env() -> dict[str, str]:
@@ -86,6 +92,9 @@ def _prepare(command: str, cwd: Path) -> list[str]:
             and "configs copy" not in command:
         _myoarm(["configs", "copy", "hardware/xm430-pair", HARDWARE_COPY], cwd)
         _point_hardware_at_emulator(cwd)
+    if re.search(rf"--arm\s+{re.escape(ARM_COPY)}(\s|$)", command) \
+            and not (cwd / ARM_COPY).exists():
+        _myoarm(["configs", "copy", "arm/servo-arm", ARM_COPY], cwd)
     for name in re.findall(r"--hardware\s+(\S+\.toml)", command):  # a file the session wrote
         if (cwd / name).is_file() and 'port = "sim"' not in (cwd / name).read_text("utf-8"):
             _point_hardware_at_emulator(cwd, name)
@@ -134,9 +143,9 @@ def _windowed(argv: list[str]) -> bool:
     return "live" in words and not words & {"--no-view", "--screenshot"}
 
 
-def _until_up(argv: list[str], cwd: Path, up: str | None) -> str:
+def _until_up(argv: list[str], cwd: Path, up: str) -> str:
     """Start a command that runs until stopped (under a virtual X server when it opens a
-    window); wait until `up` is in its output, or WINDOW_UP_S with no such line; Ctrl-C."""
+    window); wait until `up` is in its output (and LINGER_S more for a window); Ctrl-C."""
     if up != SERVING and argv[0] != "xvfb-run":
         argv = ["xvfb-run", "-a", *argv]
     process = subprocess.Popen(argv, cwd=cwd, env=_env(), stdout=subprocess.PIPE,
@@ -152,9 +161,13 @@ def _until_up(argv: list[str], cwd: Path, up: str | None) -> str:
     try:
         while process.poll() is None:
             out += read(0.2)
-            waited = time.monotonic() - start
-            if (up is None and waited > WINDOW_UP_S) or (up is not None and up.encode() in out):
+            if up.encode() in out:
+                if up == SHOWN:
+                    lingered = time.monotonic() + LINGER_S
+                    while process.poll() is None and time.monotonic() < lingered:
+                        out += read(0.1)
                 break
+            waited = time.monotonic() - start
             assert waited < UP_TIMEOUT_S, f"not up after {UP_TIMEOUT_S:g} s: {out.decode()}"
         assert process.poll() is None, \
             f"exited {process.returncode}: {out.decode(errors='replace')[-2000:]}"
@@ -194,7 +207,7 @@ def _run(example: Example, cwd: Path) -> None:
         _until_up(argv, cwd, SERVING)
     elif _windowed(argv):
         before = _newest_run(cwd)
-        out = _until_up(argv, cwd, "log: " if "live" in argv else None)
+        out = _until_up(argv, cwd, "log: " if "live" in argv else SHOWN)
         if "live" in argv:
             assert _newest_run(cwd) != before, out
     else:
@@ -243,6 +256,7 @@ def test_examples_are_found():
     wheres = {example.where.split(":")[0] for example in EXAMPLES}
     assert {"README.md", "docs/hardware.md", "myoarm fit-muscles --help",
             "myoarm configs --help", "myoarm export osim --help"} <= wheres
+    assert "docs/hardware.md#9-first-run" in SESSIONS  # a document's section is a session
     commands = [example.command for example in EXAMPLES]
     assert "myoarm configs show env/B" in commands   # an epilog line, its description cut
     assert all("  " not in c and "&&" not in c and "#" not in c for c in commands), commands

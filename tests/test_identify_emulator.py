@@ -2,25 +2,42 @@
 emulator serves an arm unlike the nominal one (`myoarm sim serve --arm TRUE.toml`), `myoarm
 live` plays identify.toml on it with the nominal arm through the serial SDK, identification fits
 an arm to the log, and the servo-demo motion played with the fitted arm is checked against the
-emulator's truth and the servos' current."""
+emulator's truth and the servos' current.
+
+The targets are checked with the emulator in-process on a virtual clock (tests/virtual_bus.py:
+the same server, SDK and live loop, deterministic and faster than real time); `myoarm bench
+identify` runs the same chain against `sim serve` on a pty, and the command-line test below
+plays a short identification on the wall clock."""
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from sdk_retry import realtime
+from virtual_bus import serve_virtually, virtual_emulator
 
 from myoarm.bench.identify import TARGET_BASE_PCT, TARGET_SERVO_PCT, TARGET_TRUE_PCT, measure
 from myoarm.host.config import load_arm, load_motion
 
 
+def _served_virtually(clock, monkeypatch):
+    """measure()'s `serve`: the true arm's emulator in-process on `clock`, its truth recorded."""
+    @contextlib.contextmanager
+    def serve(true_path, truth_path, seed):
+        with virtual_emulator(load_arm(true_path), "B", seed=seed, clock=clock) as sim:
+            sim.record_truth(truth_path, replace=True)
+            yield serve_virtually(monkeypatch, sim)
+    return serve
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("point_kg", "forearm_kg"), [(0.082, 0.35), (0.15, 0.30)])
-def test_identified_arm_meets_the_targets(tmp_path, point_kg, forearm_kg):
-    r = measure(tmp_path, point_kg, forearm_kg)
+def test_identified_arm_meets_the_targets(tmp_path, point_kg, forearm_kg, clock, monkeypatch):
+    r = measure(tmp_path, point_kg, forearm_kg, serve=_served_virtually(clock, monkeypatch))
     assert (tmp_path / "report" / "current.png").stat().st_size > 10_000
     # the fitted base parameters within 5 % of the true arm's
     assert r["base_error_max_pct"] <= TARGET_BASE_PCT, r

@@ -24,6 +24,7 @@ from myoarm.host.recording.log import LogWriter
 
 ARM = load_arm("servo-arm")
 XM = load_profile("XM430-W350")
+XM_MOTOR = XM.motor
 RATE, PRE, POST = 200.0, 0.3, 0.3
 
 
@@ -38,7 +39,7 @@ def motion_file(folder: Path) -> Path:
 def write_run(path: Path, *, env: str = "B", logged_env: str | None = None, scale: float = 1.0,
               joints=("J1", "J2"), arm_name: str = "servo-arm", start: float = 1000.0,
               zero_from_to: tuple[float, float] | None = None, qd_at: float | None = None,
-              seed: int = 0) -> Path:
+              brake_at: float | None = None, seed: int = 0) -> Path:
     """A log of the servo arm playing the short excitation motion in `env`: current of eq. I5
     (× `scale`) plus 2 mA of noise; the header says `logged_env` (default: `env`)."""
     motion = load_motion(motion_file(path.parent), ARM)
@@ -53,6 +54,10 @@ def write_run(path: Path, *, env: str = "B", logged_env: str | None = None, scal
     if qd_at is not None:
         qd = qd.copy()
         qd[int((PRE + qd_at) * RATE), 0] = 1e200
+    if brake_at is not None:  # J1 reversing at 1.5 × its no-load speed: 2.4 × stall current
+        k = int((PRE + brake_at) * RATE)
+        qd, cur = qd.copy(), cur.copy()
+        qd[k, 0], cur[k, 0] = 1.5 * XM_MOTOR.no_load_speed, -2.4 * XM_MOTOR.stall_current
     shown = load_environment(logged_env or env)
     meta = {"joints": list(joints), "rate_hz": RATE, "start_monotonic": start,
             "start_utc": f"2026-01-01T00:00:{start % 60:06.3f}Z",
@@ -115,6 +120,14 @@ def test_readings_no_servo_makes_are_refused(tmp_path, kind, needles):
         write_run(log, qd_at=2.0)
     refused(identify(log, out=tmp_path / "fit.toml"), "run.jsonl", *needles)
     assert not (tmp_path / "fit.toml").exists()
+
+
+def test_a_braking_servos_current_is_a_reading(tmp_path):
+    """Beyond twice the stall current while it turns fast: full reverse PWM against the
+    back-EMF draws up to the stall current × (1 + |ω|/ω₀), as a real servo does."""
+    status, err = identify(write_run(tmp_path / "run.jsonl", brake_at=2.0),
+                           out=tmp_path / "fit.toml")
+    assert status == 0 and "current reads" not in err, err
 
 
 def test_a_header_no_run_has_is_refused(tmp_path):

@@ -74,6 +74,7 @@ def test_a_killed_live_run_takes_its_emulator_and_truth_file_with_it(tmp_path):
             os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.timing  # answered within 0.1 s of the flood's end: measured alone on the machine
 def test_a_flood_is_taken_at_the_wire_rate_and_stale_requests_are_not_answered():
     read_id1 = instruction_packet(1, Inst.READ, (132).to_bytes(2, "little") + b"\x04\x00")
     with SimProcess(["--seed", "1", "--noise", "0"]) as sim:

@@ -11,8 +11,9 @@ from sdk_retry import REALTIME, expect
 from myoarm.sim.process import SimProcess
 from myoarm.sim.wire import transmit_time
 
-# every test here runs `myoarm sim serve` in real time (see sdk_retry.REALTIME)
-pytestmark = REALTIME
+# every test here runs `myoarm sim serve` in real time (see sdk_retry.REALTIME) and measures
+# its wire timing: alone on the machine (marker timing)
+pytestmark = [*REALTIME, pytest.mark.timing]
 
 PING_BYTES = 10 + 14  # request + status (model number, firmware)
 SYNC_READ_BYTES = 16 + 2 * (11 + 4)  # request for 2 servos + two 4-byte replies

@@ -406,7 +406,7 @@ def view_replay(arm, source, spec: str, size: tuple[int, int], states, sto: Path
     loop until the window closes."""
     import sys
 
-    from myoarm.host.render.window import Viewer, WindowError, open_window
+    from myoarm.host.render.window import Viewer, WindowError, open_window, say_shown
 
     animation = replay_animation(arm, source, spec, options)
     try:
@@ -417,7 +417,7 @@ def view_replay(arm, source, spec: str, size: tuple[int, int], states, sto: Path
     try:
         if sto is not None:
             print(_write_sto(sto, arm, states))
-        Viewer(window, animation, env_label(spec), 0.0).run()
+        Viewer(window, animation, env_label(spec), 0.0).run(shown=say_shown)
     finally:
         window.destroy()
     return 0

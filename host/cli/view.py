@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     from myoarm.host.cli.common import load_inputs, log_model
     from myoarm.host.config import load_environments
     from myoarm.host.errors import InputError
-    from myoarm.host.render.window import Viewer, WindowError, open_window
+    from myoarm.host.render.window import Viewer, WindowError, open_window, say_shown
 
     if args.screenshot is not None:
         check_output_file(args.screenshot)
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             os.replace(tmp, args.screenshot)
             print(args.screenshot)
         else:
-            viewer.run()
+            viewer.run(shown=say_shown)
     finally:
         window.destroy()
     return 0

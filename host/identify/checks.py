@@ -61,9 +61,10 @@ def check_mix(arm: Arm, logs: list) -> None:
 
 
 def check_readings(log) -> None:
-    """No reading beyond what the log's servos can make (READING_MARGIN × stall current, ×
-    no-load speed), and no stretch of the motion without torque (every joint's current within
-    TORQUE_OFF_A for MAX_TORQUE_OFF_S or longer): refused with the figure and where."""
+    """No reading beyond what the log's servos can make (READING_MARGIN × the no-load speed,
+    × the current a servo can draw at the sample's speed), and no stretch of the motion without
+    torque (every joint's current within TORQUE_OFF_A for MAX_TORQUE_OFF_S or longer): refused
+    with the figure and where."""
     c = log.cycles
     profiles = profiles_of_log(log)
     for j, (name, profile) in enumerate(zip(log.metadata.joints, profiles, strict=True)):
@@ -71,8 +72,14 @@ def check_readings(log) -> None:
         limits = [("Present Velocity", c.qd[:, j], READING_MARGIN * motor.no_load_speed,
                    "rad/s", f"no-load speed {motor.no_load_speed:.3g} rad/s")]
         if motor.has_current_sensor:
-            limits.append(("current", c.cur[:, j], READING_MARGIN * motor.stall_current, "A",
-                           f"stall current {motor.stall_current:.3g} A"))
+            # full reverse PWM against the motor's own turning (a servo braking, or reversing
+            # after a goal jumped ahead of it) adds the back-EMF to the supply: (V + k·|ω|)/R,
+            # the stall current × (1 + |ω|/ω₀), up to about twice it near the no-load speed
+            speed = np.nan_to_num(np.abs(c.qd[:, j]), nan=0.0, posinf=0.0)
+            braking = motor.stall_current * (1.0 + speed / motor.no_load_speed)
+            limits.append(("current", c.cur[:, j], READING_MARGIN * braking, "A",
+                           f"stall current {motor.stall_current:.3g} A, × (1 + |ω|/ω₀) when "
+                           "braking"))
         for what, values, bound, unit, figure in limits:
             with np.errstate(invalid="ignore"):
                 beyond = np.flatnonzero(~(np.abs(values) <= bound) & ~np.isnan(values))

@@ -35,6 +35,13 @@ ZOOM_PER_NOTCH = 0.9
 MAX_ELEVATION = np.radians(89.0)
 NO_DISPLAY = no_display_message("the window", "write frames offscreen with 'myoarm render'")
 MSAA_SAMPLES = 4  # the window's multisampling, where the context offers it (llvmpipe does)
+SHOWN = ("window: open; Esc or Q closes it, space pauses, P toggles the plots, "
+         "1/2/3 pick environment A/B/C")
+
+
+def say_shown() -> None:
+    """The line `view` and `replay --view` print once their first frame is on the screen."""
+    print(SHOWN, flush=True)
 
 
 def environment_keys(keys) -> dict:
@@ -211,8 +218,9 @@ class Viewer:
         self.window.swap_buffers()
         return OffscreenRenderer.save_png(path, image)
 
-    def run(self) -> None:
-        """Loop the animation at wall-clock speed until the window closes."""
+    def run(self, shown=None) -> None:
+        """Loop the animation at wall-clock speed until the window closes; `shown()` is
+        called once, when the first frame is on the screen."""
         last = time.perf_counter()
         while not self.window.is_closing:
             now = time.perf_counter()
@@ -221,6 +229,9 @@ class Viewer:
             last = now
             self.draw()
             self.window.swap_buffers()
+            if shown is not None:
+                shown()
+                shown = None
 
     # ------------------------------------------------------------------ input
 
