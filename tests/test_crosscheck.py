@@ -313,6 +313,7 @@ def test_write_crosscheck_writes_csv_png_json(tmp_path):
 
 
 @realtime
+@pytest.mark.timing  # its figure needs the samples on time: missed cycles widen the filter's gaps
 def test_id_torque_of_the_live_servo_demo_matches_the_true_torque(tmp_path):
     out = io.StringIO()
     truth_path = tmp_path / "truth.csv"
