@@ -46,7 +46,7 @@ IDLE_LAG_S = IDLE_WAKE_S / 2  # a turn advances the physics only when it lags mo
 # series' receive buffer; this holds any one instruction the emulator accepts (assumed).
 RX_BUFFER_BYTES = MAX_LENGTH + 7
 MAX_SPIN_S = 5e-4  # the most of a wait that is polled, however late sleeps wake
-BUSY_WIRE_S = 2e-3  # replies due closer together than this are polled for (see _wait_and_read)
+BUSY_WIRE_S = 2e-3  # requests answered closer together than this are polled for (_wait_and_read)
 BATCH_STEPS = 64  # physics steps per numba call at most (32 ms at dt 0.5 ms)
 MAX_STEPS_PER_TURN = 400  # physics steps per loop turn before serving I/O again
 PTY_FOLDER = "/dev/pts/"  # where os.openpty() puts the servos' side (Linux)
@@ -170,7 +170,7 @@ class EmulatorServer:
         self._t0 = 0.0
         self._running = False
         self._mean_late_s = 0.0  # how late a timed select() wakes, running mean
-        self._busy_wire = False  # the last two replies were due within BUSY_WIRE_S
+        self._busy_wire = False  # the last two requests' first replies due within BUSY_WIRE_S
         self._last_reply_due = -1.0
         self.truth: TruthRecorder | None = None  # see record_truth
 
@@ -340,8 +340,9 @@ class EmulatorServer:
             return
         now = time.monotonic()
         wait = self._next_deadline(now) - now
-        # Polling pays off only where replies follow each other closely (a host near the wire's
-        # limit); a reply every few ms loses nothing by a wake-up's lateness.
+        # Polling pays off only where requests follow each other closely (a host near the wire's
+        # limit); a reply every few ms loses nothing by a wake-up's lateness. The blocks of one
+        # fast read follow each other closely in every cycle: they do not count as busy.
         margin = self.stats.spin_margin_s if self._busy_wire else SPIN_S
         if wait > margin:  # asleep until a request comes or shortly before a reply is due
             ready, _, _ = select.select([self._master], [], [], wait - margin)
@@ -387,6 +388,7 @@ class EmulatorServer:
         for event in self.parser.feed(data, now):
             self.stats.requests += 1
             end = self.wire.request(now, event.size, baud or self.servos[0].baud_bps)
+            first = True
             for reply in self.bus.handle(event, end - self._t0, audible):
                 data_out = reply.data
                 if self._rng.random() < self.faults.drop_replies:
@@ -397,8 +399,10 @@ class EmulatorServer:
                     self.stats.corrupted += 1
                 due = self.wire.reply(end, reply.return_delay_s, data_out, baud,
                                       self.faults.latency_s)
-                self._busy_wire = due - self._last_reply_due < BUSY_WIRE_S
-                self._last_reply_due = due
+                if first:  # requests close together, not the blocks of one (fast) read
+                    self._busy_wire = due - self._last_reply_due < BUSY_WIRE_S
+                    self._last_reply_due = due
+                    first = False
                 end = self.wire.free_at
 
     def _received(self, data: bytes, now: float, baud: int) -> bytes:

@@ -42,7 +42,7 @@ import numba
 import numpy as np
 
 from myoarm.firmware_profiles import Profile
-from myoarm.host.dynamics.friction import friction_max, kinetic_friction_array, stopping_impulse
+from myoarm.host.dynamics.friction import friction_max, stopping_impulse
 from myoarm.host.dynamics.kinematics import joint_positions
 from myoarm.host.dynamics.rnea import rnea_params
 from myoarm.host.model.arm import Arm, Environment
@@ -50,7 +50,7 @@ from myoarm.sim import motor as mo
 from myoarm.sim import rigid_body as rb
 from myoarm.sim.interface import MotorCommand, MotorReadings
 from myoarm.sim.motor import SensorNoise
-from myoarm.sim.true_dynamics import true_rows
+from myoarm.sim.true_dynamics import servo_rows, true_rows
 
 __all__ = ["Plant", "SensorNoise", "ServoMount"]
 
@@ -448,21 +448,14 @@ class Plant:
         inverse dynamics of the true motion, no longer what the servo alone delivers."""
         q = np.ascontiguousarray(q, dtype=np.float64)
         qd = np.ascontiguousarray(qd, dtype=np.float64)
-        servo_tau = np.asarray(servo_tau, dtype=np.float64)
-        dof = self.arm.dof
-        tau_motor = np.zeros((q.shape[0], dof))
-        friction = np.zeros((q.shape[0], dof))
+        servo_tau = np.ascontiguousarray(servo_tau, dtype=np.float64)
+        tau_motor = np.empty_like(q)
+        friction = np.empty_like(q)
         bias = np.empty_like(q)
         rb.bias_rows(self._eng, q, qd, bias)
-        for i, row in enumerate(self._pp):
-            j = int(row[mo.P_DOF])
-            tau_motor[:, j] += servo_tau[:, i]
-            if self._friction:  # the kinetic law (eq. F3): exact while the joint turns
-                friction[:, j] += kinetic_friction_array(
-                    row[mo.P_COULOMB], row[mo.P_STATIC], row[mo.P_STRIBECK_V],
-                    row[mo.P_STRIBECK_EXP], row[mo.P_LOAD], row[mo.P_VISCOUS],
-                    row[mo.P_W_SMOOTH], qd[:, j], -bias[:, j] - servo_tau[:, i])
-        net = np.ascontiguousarray(tau_motor - friction)
+        # the kinetic law (eq. F3): exact while the joint turns
+        servo_rows(self._pp, servo_tau, qd, bias, self._friction, tau_motor, friction)
+        net = tau_motor - friction
         qdd = np.empty_like(q)
         tau_arm = np.empty_like(q)
         true_rows(self._eng, self._limits, q, qd, net, qdd, tau_arm)

@@ -7,10 +7,31 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from myoarm.host.dynamics.friction import kinetic_friction
 from myoarm.host.dynamics.small_linalg import solve_spd
+from myoarm.sim import motor as mo
 from myoarm.sim import rigid_body as rb
 
 _REST_RATE = 1e-2  # rad/s: a joint on its stop this slow is at rest there
+
+
+@numba.njit(cache=True)
+def servo_rows(pp, servo_tau, qd, bias, with_friction, tau_motor, friction):
+    """Per row of q̇, h (N, dof) and per-servo motor torques (N, servos): each joint's motor
+    torque (the sum over its servos) into tau_motor and its servos' kinetic friction (eq. F3,
+    the gears carrying −h − τ_servo; zero without friction) into friction, both (N, dof) and
+    zeroed here. One call instead of a numpy broadcast per servo and truth block."""
+    tau_motor[:] = 0.0
+    friction[:] = 0.0
+    for i in range(pp.shape[0]):
+        j = int(pp[i, mo.P_DOF])
+        for r in range(qd.shape[0]):
+            tau_motor[r, j] += servo_tau[r, i]
+            if with_friction:  # eq. F3
+                friction[r, j] += kinetic_friction(
+                    pp[i, mo.P_COULOMB], pp[i, mo.P_STATIC], pp[i, mo.P_STRIBECK_V],
+                    pp[i, mo.P_STRIBECK_EXP], pp[i, mo.P_LOAD], pp[i, mo.P_VISCOUS],
+                    pp[i, mo.P_W_SMOOTH], qd[r, j], -bias[r, j] - servo_tau[r, i])
 
 
 @numba.njit(cache=True)
