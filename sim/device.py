@@ -78,6 +78,9 @@ class Servo:
             self._item_at[it.address:it.address + it.size] = [it] * it.size
         # name -> (start, end, signed): get() runs thousands of times per second of physics.
         self._slots = {it.name: (it.address, it.address + it.size, it.signed) for it in self._items}
+        unpackers = {key: struct.Struct("<" + fmt).unpack_from for key, fmt in _FORMATS.items()}
+        self._readers = {it.name: (unpackers[(it.size, it.signed)], it.address,
+                                   it.address + it.size) for it in self._items}
         self._table = bytearray(profile.table_size)
         for it in self._items:
             self._put(self._table, it, it.default or 0)
@@ -131,10 +134,14 @@ class Servo:
         return slot
 
     def get(self, name: str) -> int:
-        start, end, signed = self._slot(name)
+        # ~100 calls a 200 Hz cycle: one dict lookup and one unpack, no slice copied
+        reader = self._readers.get(name)
+        if reader is None:
+            self.profile.item(name)  # raises KeyError naming the model
+        unpack, start, end = reader
         if self._pending is not None and end > self._measured_from:
             self.sync()
-        return int.from_bytes(self._table[start:end], "little", signed=signed)
+        return unpack(self._table, start)[0]
 
     def set(self, name: str, value: int) -> None:
         start, end, _ = self._slot(name)
