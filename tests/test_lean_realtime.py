@@ -15,15 +15,19 @@ import numpy as np
 import pytest
 from builders import motor_command
 from dynamixel_sdk import COMM_RX_TIMEOUT, PacketHandler
+from virtual_bus import virtual_emulator
 
 import myoarm.sim.emulator as server_module
 from myoarm.firmware_profiles import load_profile
+from myoarm.firmware_profiles.protocol import BROADCAST_ID, Inst
 from myoarm.host.bus.clock import RunQueueClock, precise_timers, sleep_until
 from myoarm.host.bus.sdk import SdkPort
 from myoarm.host.config.load import DEFAULT_ARM, load_arm, load_environment
 from myoarm.sim.emulator import EmulatorServer, ServoSpec
 from myoarm.sim.motor import TICKS_PER_RAD
 from myoarm.sim.plant import Plant, SensorNoise
+from myoarm.sim.protocol import instruction_packet
+from myoarm.sim.virtual import VirtualClock
 
 ARM = load_arm(DEFAULT_ARM)
 ENV_B = load_environment("B")
@@ -85,6 +89,24 @@ def test_the_server_batches_trip_the_watchdog_on_the_same_step(monkeypatch):
     for a, b in zip(batched.servos, by_step.servos, strict=True):
         assert a._hold == b._hold  # held where it was when the watchdog tripped
         assert a.read(0, 147) == b.read(0, 147)
+
+
+def test_the_blocks_of_one_fast_read_do_not_make_the_wire_busy():
+    """Before a reply the emulator polls its adaptive stretch only where requests follow each
+    other within BUSY_WIRE_S (a host near the wire's limit): a 200 Hz host's fast sync read,
+    answered in two blocks 0.14 ms apart, gets the plain SPIN_S; requests 1 ms apart do not."""
+    clock = VirtualClock()
+    read = instruction_packet(BROADCAST_ID, Inst.FAST_SYNC_READ, bytes([132, 0, 4, 0, 1, 2]))
+    with virtual_emulator(ARM, noise=0.0, clock=clock) as emu:
+        emu.set_host_baud(1_000_000)
+        busy = []
+        for gap_s in (0.005, 0.005, 0.001, 0.001, 0.005):
+            emu.write(read)
+            assert emu.wire.next_due() is not None  # answered
+            busy.append(emu._busy_wire)
+            clock.advance_to(clock.monotonic() + gap_s)
+        assert emu.stats.replies == 2 * 5  # each reply in two blocks, one per servo
+    assert busy == [False, False, False, True, True]
 
 
 @pytest.fixture

@@ -12,8 +12,10 @@ import pytest
 from builders import thesis_arm
 
 from myoarm.firmware_profiles import load_profile
+from myoarm.host.dynamics.friction import kinetic_friction_array
 from myoarm.host.dynamics.rnea import inverse_dynamics
 from myoarm.host.model.arm import Arm, Environment, Joint, Link, PointMass
+from myoarm.sim import motor as mo
 from myoarm.sim import rigid_body as rb
 from myoarm.sim.bare import bare_arm, pendulum_arm
 from myoarm.sim.plant import Plant
@@ -134,3 +136,34 @@ def test_plant_truth_is_the_inverse_dynamics_of_its_motion():
                                atol=1e-9)
     armature = np.array([xm.motor.rotor_inertia] * 2)
     np.testing.assert_allclose(tau_arm + armature * qdd, tau_motor, rtol=0, atol=1e-9)
+
+
+def test_plant_truth_with_friction_takes_each_servos_kinetic_friction():
+    """With friction on, the truth's τ_arm is τ_motor less each servo's kinetic friction (eq.
+    F3 at the joint's rate, the gears carrying −h − τ_servo) less the armature's share; two
+    servos on one joint add up."""
+    arm, env = thesis_arm(), ENVS["B"]
+    base = load_profile("XM430-W350")  # with Stribeck and load terms, as an identified servo's
+    xm = dataclasses.replace(base, motor=dataclasses.replace(
+        base.motor, static_friction=0.04, stribeck_velocity=0.3, load_friction=0.05))
+    plant = Plant(arm, env, [(xm, 0), (xm, 1), (xm, 1)])
+    rng = np.random.default_rng(11)
+    q = rng.uniform(arm.lower + 0.2, arm.upper - 0.2, (60, arm.dof))
+    qd = rng.normal(0.0, 2.0, (60, arm.dof))
+    qd[:5] = 0.0  # at rest: only the smoothed Coulomb term's zero
+    servo_tau = rng.normal(0.0, 1.0, (60, 3))
+    tau_motor, qdd, tau_arm = plant.true_dynamics(q, qd, servo_tau)
+    np.testing.assert_array_equal(tau_motor, np.stack(
+        [servo_tau[:, 0], servo_tau[:, 1] + servo_tau[:, 2]], axis=1))
+    h = inverse_dynamics(arm, env, q, qd, np.zeros_like(q))
+    friction = np.zeros_like(q)
+    for i, row in enumerate(plant._pp):
+        j = int(row[mo.P_DOF])
+        friction[:, j] += kinetic_friction_array(
+            row[mo.P_COULOMB], row[mo.P_STATIC], row[mo.P_STRIBECK_V], row[mo.P_STRIBECK_EXP],
+            row[mo.P_LOAD], row[mo.P_VISCOUS], row[mo.P_W_SMOOTH], qd[:, j],
+            -h[:, j] - servo_tau[:, i])
+    assert np.abs(friction[5:]).min() > 1e-4  # the friction is really there
+    armature = xm.motor.rotor_inertia * np.array([1.0, 2.0])
+    np.testing.assert_allclose(tau_arm + armature * qdd, tau_motor - friction, rtol=0,
+                               atol=1e-9)
