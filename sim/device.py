@@ -17,7 +17,6 @@ import struct
 from myoarm.firmware_profiles import (
     Item,
     Profile,
-    decode,
     encode,
     representable,
     twos_complement,
@@ -30,7 +29,7 @@ EXTENDED_RANGE = 1_048_575  # Goal Position in extended / current-based position
 POSITION_MODES = (3, 4, 5)
 _DRIVE_MODE_BITS = 0b1101  # reverse, time-based profile, torque on by goal update
 _SHUTDOWN_BITS = ALL_HARDWARE_ERRORS  # Shutdown may select any of the defined bits
-_GOALS = ("Goal PWM", "Goal Current", "Goal Velocity", "Goal Position")
+_GOALS = frozenset(("Goal PWM", "Goal Current", "Goal Velocity", "Goal Position"))
 _CLEAR_MAGIC = b"\x44\x58\x4c\x22"
 _RESET_KEEP = {0xFF: (), 0x01: ("ID",), 0x02: ("ID", "Baud Rate")}
 
@@ -81,6 +80,7 @@ class Servo:
         unpackers = {key: struct.Struct("<" + fmt).unpack_from for key, fmt in _FORMATS.items()}
         self._readers = {it.name: (unpackers[(it.size, it.signed)], it.address,
                                    it.address + it.size) for it in self._items}
+        self._ranges = {it.name: value_range(it) for it in self._items}  # items are frozen
         self._table = bytearray(profile.table_size)
         for it in self._items:
             self._put(self._table, it, it.default or 0)
@@ -373,14 +373,14 @@ class Servo:
             scratch[it.address:it.address + it.size] = data[it.address - address:
                                                             it.address - address + it.size]
         for it in covered:
-            value = decode(it, bytes(scratch[it.address:it.address + it.size]))
-            lo, hi = value_range(it)
+            value = self._readers[it.name][0](scratch, it.address)[0]
+            lo, hi = self._ranges[it.name]
             if not lo <= value <= hi or not self._allowed(it.name, value, scratch):
                 return Err.DATA_RANGE, base, []
         names = {it.name for it in covered}
-        if self.watchdog_tripped and names & set(_GOALS) and "Bus Watchdog" not in names:
+        if self.watchdog_tripped and names & _GOALS and "Bus Watchdog" not in names:
             return Err.DATA_RANGE, base, []  # goals are read-only after a trip
-        torque = self.profile.item("Torque Enable").address
+        torque = self._readers["Torque Enable"][1]
         if "Torque Enable" in names and scratch[torque] == 1 and self._latched:
             return Err.RESULT_FAIL, base, []  # only REBOOT re-enables (error assumed)
         return Err.NONE, scratch, covered
@@ -389,8 +389,10 @@ class Servo:
         """Run-time ranges that depend on other items (read from the would-be table `t`)."""
 
         def other(n: str) -> int:
-            it = self.profile.item(n)
-            return decode(it, bytes(t[it.address:it.address + it.size]))
+            if n not in self._readers:
+                self.profile.item(n)  # raises KeyError naming the model
+            unpack, start, _ = self._readers[n]
+            return unpack(t, start)[0]
 
         if name == "Operating Mode":
             return value in self.profile.operating_modes
@@ -417,7 +419,7 @@ class Servo:
             self._last_instruction = now  # monitoring starts from this write
             if self.get("Bus Watchdog") == 0:
                 self._hold = None
-        goal_written = bool(names & set(_GOALS))
+        goal_written = bool(names & _GOALS)
         if (goal_written and not self.torque_enabled and not self._latched
                 and self.get("Drive Mode") & 0x08):
             self.set("Torque Enable", 1)  # Torque On by Goal Update (Drive Mode bit 3)
@@ -507,8 +509,8 @@ class Servo:
             "Present Input Voltage": r.input_voltage, "Present Temperature": r.temperature,
         }
         # one struct.pack_into for the whole block: this runs thousands of times a second
-        self._measured_struct.pack_into(self._table, self._measured_from, *(
-            min(max(int(values[name]), lo), hi) for name, lo, hi in self._measured_items))
+        self._measured_struct.pack_into(self._table, self._measured_from, *[
+            min(max(int(values[name]), lo), hi) for name, lo, hi in self._measured_items])
         self._raised = r.hardware_error & 0xFF
         self._apply_hardware_error(self._raised)
         self._check_watchdog(now)

@@ -197,6 +197,12 @@ class ServoSet:
 
 
 
+_MIN_FIRMWARE: dict[str, int | None] = {}  # model → fast_read_min_firmware (a regex each call)
+
+
 def _has_fast_reads(s: Servo) -> bool:
-    needed = fast_read_min_firmware(s.profile.model_name)
+    model = s.profile.model_name
+    if model not in _MIN_FIRMWARE:
+        _MIN_FIRMWARE[model] = fast_read_min_firmware(model)
+    needed = _MIN_FIRMWARE[model]
     return s.profile.fast_sync_read and needed is not None and s.get("Firmware Version") >= needed
