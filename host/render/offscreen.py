@@ -60,6 +60,7 @@ class OffscreenRenderer:
             color_attachments=[self.ctx.renderbuffer(size, 4)],
             depth_attachment=self.ctx.depth_renderbuffer(size) if samples == 0 else None,
         )
+        self._rgba = bytearray(4 * self.width * self.height)  # the read-back's buffer, reused
         self.scene = Scene(self.ctx)
         self._msaa = None  # host.render.msaa.MultisampledScene, made on first use
 
@@ -76,9 +77,16 @@ class OffscreenRenderer:
         with self.ctx:  # make this context current (several renderers may coexist)
             # drawn upside down: GL reads rows bottom-up, so the image comes back top first
             self._render_over_ground(instances, camera, hud, plots)
-            raw = self.fbo.read(components=3, alignment=1)
-        # read-only (the bytes GL gave, not copied): every caller saves or composes it
-        return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
+            # RGBA is llvmpipe's own layout (a copy, 0.2–0.3 ms at 1280×720; RGB: a per-pixel
+            # conversion, 1.5 ms); PIL maps it as its RGB image (4 bytes a pixel) and packs
+            # it in 0.7 ms (numpy's strided copy of [..., :3]: 6 ms)
+            self.fbo.read_into(self._rgba, components=4, alignment=1)
+        from PIL import Image
+
+        rgb = Image.frombuffer("RGB", (self.width, self.height), self._rgba, "raw", "RGBX", 0,
+                               1).tobytes("raw", "RGB")
+        # read-only (fresh bytes, not reused): every caller saves or composes it
+        return np.frombuffer(rgb, dtype=np.uint8).reshape(self.height, self.width, 3)
 
     def _render_over_ground(self, instances, camera, hud, plots) -> None:
         """Scene.render's picture over a ground image kept from frame to frame (background,
