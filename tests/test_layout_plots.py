@@ -23,15 +23,18 @@ from myoarm.host.render.strip_chart import (
     ID_COLOUR,
     MUSCLE_COLOURS,
     PANEL_COLOUR,
+    SERVO_COLOUR,
     PlotState,
     StripHistory,
     chart_layout,
     nice_range,
     panel_rects,
     plot_area,
+    smooth_line,
     strip_series,
     thick_line,
     trace_points,
+    with_traces,
 )
 
 SERVO = load_arm("servo-arm")
@@ -190,6 +193,35 @@ def test_nice_ranges_and_trace_points_at_known_values():
     assert thick_line(gap, 2.0, (1, 1, 1, 1)).shape[0] == 0  # a NaN breaks the line
     line = thick_line(np.array([[0.0, 10.0], [10.0, 10.0]]), 4.0, (1, 0, 0, 1))
     assert line.shape == (6, 6) and set(line[:, 1]) == {8.0, 12.0}  # 4 px thick, centred
+
+
+@pytest.mark.parametrize("now", [0.0, 0.01, 2.0, 6.0, 40.0])
+def test_all_traces_at_once_are_each_trace_drawn_alone(now):
+    """with_traces builds every trace in one numpy pass: the same triangles, in the same
+    order, as trace_points and smooth_line trace by trace (NaN breaks, servo torques, more
+    samples than pixels, a window before or after the samples)."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 6.0, 1500)
+    act = np.where(rng.random((t.size, 3)) < 0.05, np.nan, rng.random((t.size, 3)))
+    servo = np.where(rng.random((t.size, 2)) < 0.1, np.nan, rng.normal(size=(t.size, 2)))
+    series = strip_series(t, act, rng.normal(size=(t.size, 2)), servo, ["a", "b", "c"],
+                          ["J1", "J2"])
+    rect, fs = (300, 470, 960, 240), 14
+    plot = PlotState(series, now)
+    chart = chart_layout(plot, rect, fs, traces=False)
+    assert chart.traces.shape == (0, 8)
+    width, n_pts = max(2.0, fs / 6.0), int(chart.areas[0][2])
+    want = [smooth_line(trace_points(t, act[:, k], now, 5.0, chart.areas[0], 0.0, 1.0, n_pts),
+                        width, (*MUSCLE_COLOURS[k], 1.0)) for k in range(3)]
+    for j, area in enumerate(chart.areas[1:]):
+        r = series.torque_range[j]
+        for values, rgb in ((servo, SERVO_COLOUR), (series.torque, ID_COLOUR)):
+            want.append(smooth_line(trace_points(t, values[:, j], now, 5.0, area, -r, r, n_pts),
+                                    width, (*rgb, 1.0)))
+    got = with_traces(chart, plot, fs).traces
+    assert np.array_equal(got, np.concatenate(want))
+    assert np.array_equal(chart_layout(plot, rect, fs).traces, got)
+    assert (got.shape[0] > 0) == (0.0 < now < 40.0)
 
 
 def test_the_history_keeps_the_newest_samples_once_each():

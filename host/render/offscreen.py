@@ -95,6 +95,7 @@ class OffscreenRenderer:
         with smooth edges) look the same drawn single-sampled."""
         from myoarm.host.render.layout import gl_viewport
         from myoarm.host.render.msaa import MultisampledScene
+        from myoarm.host.render.strip_chart import with_traces
 
         size = (self.width, self.height)
         lay = self.scene.layout(size, hud, plots)
@@ -106,14 +107,14 @@ class OffscreenRenderer:
             # the chart's panels, frames and labels change with the series' names and ranges
             # only: kept in the ground image, as the grid is; each frame draws the traces
             strip = self.scene.strip_chart()
-            chart, fs = strip.prepare(plots, lay.plots)
+            chart, fs = strip.prepare(plots, lay.plots, traces=False)
             ground = (strip.static_key(chart, lay.plots, fs),
                       lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
 
         def overlays() -> None:  # outside the scene's viewport: drawn while the arm rasterises
             self.scene.draw_overlays(size, lay, hud, None, flip_y=True)
-            if strip is not None:
-                strip.draw_traces(size, chart, lay.plots, flip_y=True)
+            if strip is not None:  # the traces' numpy, too, while llvmpipe's threads work
+                strip.draw_traces(size, with_traces(chart, plots, fs), lay.plots, flip_y=True)
 
         self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
                         overlays, ground)

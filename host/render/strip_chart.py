@@ -12,6 +12,7 @@ are one text texture, uploaded when they change.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -167,7 +168,12 @@ def _strip(points, width: float, rgba, columns: int) -> np.ndarray:
         return np.zeros((0, columns), np.float32)
     a, b = p[:-1], p[1:]
     ok = np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1)
-    a, b = a[ok], b[ok]
+    return _segments(a[ok], b[ok], width, np.asarray(rgba, float)[None], columns)
+
+
+def _segments(a, b, width: float, rgba, columns: int) -> np.ndarray:
+    """The triangles (k·6, columns) of the k segments a[i] → b[i] (k, 2), `width` px thick,
+    segment i in colour rgba[i] (or rgba[0] for all)."""
     d = b - a
     length = np.hypot(d[:, 0], d[:, 1])
     normal = np.empty_like(d)
@@ -177,7 +183,7 @@ def _strip(points, width: float, rgba, columns: int) -> np.ndarray:
     out = np.zeros((a.shape[0], 6, columns), np.float32)
     for k, (end, sign) in enumerate(((a, 1), (a, -1), (b, 1), (b, 1), (a, -1), (b, -1))):
         out[:, k, :2] = end + sign * normal
-    out[:, :, 2:6] = rgba
+    out[:, :, 2:6] = rgba[:, None, :]
     return out.reshape(-1, columns)
 
 
@@ -186,7 +192,12 @@ def smooth_line(points: np.ndarray, width: float, rgba) -> np.ndarray:
     s, e]: the strip half a pixel wider each side, s the signed distance (px) from the centre
     line, e = width / 2 + 0.5; the fragment's coverage is clamp(e − |s|, 0, 1), what 4× MSAA
     gives within a sample's step, drawn without multisampling."""
-    tris = _strip(points, width + 1.0, rgba, 8).reshape(-1, 6, 8)
+    return _smooth(_strip(points, width + 1.0, rgba, 8), width)
+
+
+def _smooth(strip: np.ndarray, width: float) -> np.ndarray:
+    """smooth_line's edge columns filled into `strip` (k·6, 8), drawn width + 1 px wide."""
+    tris = strip.reshape(-1, 6, 8)
     edge = 0.5 * width + 0.5
     tris[:, :, 6] = (edge, -edge, edge, edge, -edge, -edge)  # the corners' sides, as in _strip
     tris[:, :, 7] = edge
@@ -217,32 +228,57 @@ class ChartLayout:
     labels: tuple[tuple[tuple[int, int], str], ...]
     swatches: np.ndarray  # triangles of the coloured keys beside the labels
     traces: np.ndarray  # smooth_line triangles (k·6, 8), drawn over the panels
+    areas: tuple = ()  # each panel's trace area (x0, y0, w, h): plot_area
 
 
-def chart_layout(plot: PlotState, rect, font_size: int) -> ChartLayout:
-    """Everything the chart draws in `rect` (x, y, w, h) for `plot`."""
+def chart_layout(plot: PlotState, rect, font_size: int, traces: bool = True) -> ChartLayout:
+    """Everything the chart draws in `rect` (x, y, w, h) for `plot`; `traces` False: all but
+    the traces (empty; with_traces adds them), what stays while the series' names and ranges
+    do."""
     s = plot.series
     tris, labels, swatches, areas = _chart_frame(
         s.muscle_names, s.joint_names, tuple(s.torque_range), s.servo_torque is not None,
         float(plot.span_s), tuple(rect), font_size)
+    chart = ChartLayout(tris, labels, swatches, np.zeros((0, 8), np.float32), areas)
+    return with_traces(chart, plot, font_size) if traces else chart
+
+
+def with_traces(chart: ChartLayout, plot: PlotState, font_size: int) -> ChartLayout:
+    """`chart` with the traces of `plot`: each muscle's activation (0 … 1), then per joint
+    the servo torque (when the source has it) and the inverse-dynamics torque (± the joint's
+    range), trace_points and smooth_line of every trace at once (one numpy pass, not one per
+    trace: the same triangles)."""
+    s, areas = plot.series, chart.areas
     width = max(2.0, font_size / 6.0)
+    t = np.asarray(s.t, float)
+    idx = np.flatnonzero((t >= plot.now - plot.span_s) & (t <= plot.now))
     n_pts = int(areas[0][2])
-    traces = []
-    for k in range(s.activation.shape[1]):
-        pts = trace_points(s.t, s.activation[:, k], plot.now, plot.span_s, areas[0], 0.0, 1.0,
-                           n_pts)
-        traces.append(smooth_line(pts, width, (*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0)))
-    # per joint: ID torque and servo torque, ± the joint's range
+    if n_pts and idx.size > n_pts:  # more points than pixels: every k-th, as trace_points
+        idx = idx[::-int(math.ceil(idx.size / n_pts))][::-1]
+    m = s.activation.shape[1]
+    rows = [np.asarray(s.activation, float)[idx].T]
+    lohi, area_of = [(0.0, 1.0)] * m, [areas[0]] * m
+    colours = [(*MUSCLE_COLOURS[k % len(MUSCLE_COLOURS)], 1.0) for k in range(m)]
     for j, area in enumerate(areas[1:]):
         r = s.torque_range[j]
-        if s.servo_torque is not None:
-            pts = trace_points(s.t, s.servo_torque[:, j], plot.now, plot.span_s, area, -r, r,
-                               n_pts)
-            traces.append(smooth_line(pts, width, (*SERVO_COLOUR, 1.0)))
-        pts = trace_points(s.t, s.torque[:, j], plot.now, plot.span_s, area, -r, r, n_pts)
-        traces.append(smooth_line(pts, width, (*ID_COLOUR, 1.0)))
-    return ChartLayout(tris, labels, swatches,
-                       np.concatenate(traces) if traces else np.zeros((0, 8), np.float32))
+        for values, rgb in (((s.servo_torque, SERVO_COLOUR),) if s.servo_torque is not None
+                            else ()) + ((s.torque, ID_COLOUR),):
+            rows.append(np.asarray(values, float)[idx, j][None])
+            lohi.append((-r, r))
+            area_of.append(area)
+            colours.append((*rgb, 1.0))
+    v = np.concatenate(rows)  # (traces, samples)
+    x0, y0, w, h = (np.array(c, float)[:, None] for c in zip(*area_of, strict=True))
+    lo, hi = (np.array(c, float)[:, None] for c in zip(*lohi, strict=True))
+    px = x0 + (t[idx] - (plot.now - plot.span_s)) / plot.span_s * w
+    frac = np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+    py = np.where(np.isfinite(v), y0 + h - frac * h, np.nan)
+    pts = np.stack([np.broadcast_to(px, py.shape), py], axis=-1)
+    a, b = pts[:, :-1], pts[:, 1:]
+    ok = np.isfinite(a).all(axis=-1) & np.isfinite(b).all(axis=-1)
+    rgba = np.repeat(np.array(colours, float), ok.sum(axis=1), axis=0)
+    traces = _smooth(_segments(a[ok], b[ok], width + 1.0, rgba, 8), width)
+    return dataclasses.replace(chart, traces=traces)
 
 
 @functools.lru_cache(maxsize=32)

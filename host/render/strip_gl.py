@@ -87,10 +87,11 @@ class StripChart:
         self.draw_traces(size, chart, rect, flip_y)
 
     @staticmethod
-    def prepare(plot: PlotState, rect) -> tuple[ChartLayout, int]:
-        """What `draw` draws in `rect`: the chart's layout and its font size."""
+    def prepare(plot: PlotState, rect, traces: bool = True) -> tuple[ChartLayout, int]:
+        """What `draw` draws in `rect`: the chart's layout and its font size; `traces` False:
+        without the traces (strip_chart.with_traces adds them)."""
         fs = max(10, min(16, int(round(rect[3] / 14))))
-        return chart_layout(plot, rect, fs), fs
+        return chart_layout(plot, rect, fs, traces), fs
 
     @staticmethod
     def static_key(chart: ChartLayout, rect, fs: int) -> tuple:
