@@ -16,6 +16,13 @@ from myoarm.host.muscles.estimator import estimate
 from myoarm.host.muscles.shape import belly_radii
 from myoarm.host.render import geometry
 from myoarm.host.render.geometry import BONE_COLOUR, NO_STATE_COLOUR, build_instances
+from myoarm.host.render.meshes import (
+    SILHOUETTE_PX,
+    SPHERE_LEVELS,
+    geodesic_mesh,
+    sagitta,
+    sphere_levels,
+)
 from myoarm.host.render.offscreen import OffscreenRenderer, RenderError
 from myoarm.host.render.scene import BACKGROUND, THIN_RADIUS, Camera
 
@@ -182,3 +189,65 @@ def test_thin_and_thick_cylinders_are_both_drawn(renderer, radius):
     k = rgb[1] / colour[0, 1]
     assert 0.3 < k <= 1.01, rgb
     np.testing.assert_allclose(rgb, k * colour[0, :3], atol=0.06)
+
+
+@pytest.mark.parametrize("freq", SPHERE_LEVELS)
+def test_geodesic_spheres_are_closed_unit_meshes_wound_outwards(freq):
+    verts, index = geodesic_mesh(freq)
+    tri = index.reshape(-1, 3)
+    assert tri.shape[0] == 20 * freq ** 2
+    p = verts[:, :3].astype(float)
+    np.testing.assert_allclose(np.linalg.norm(p, axis=1), 1.0, atol=1e-6)
+    np.testing.assert_array_equal(verts[:, 3:], verts[:, :3])  # the normal is the position
+    # closed: every directed edge once, its reverse once (a neighbour wound the same way)
+    edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    assert len({tuple(e) for e in edges}) == len(edges)
+    assert {tuple(e) for e in edges} == {(b, a) for a, b in edges}
+    normal = np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]])
+    assert ((normal * p[tri].mean(axis=1)).sum(axis=1) > 0).all()  # counter-clockwise outside
+
+
+def test_the_sphere_level_is_the_coarsest_within_the_outline_tolerance():
+    gaps = np.array([sagitta(f) for f in SPHERE_LEVELS])
+    assert (np.diff(gaps) < 0).all()
+    radius = np.array([2.0, 6.0, 17.0, 20.0, 40.0, 1e4])
+    level = sphere_levels(radius)
+    assert (np.diff(level) >= 0).all() and level[-1] == len(SPHERE_LEVELS) - 1
+    for r, k in zip(radius[:-1], level[:-1], strict=True):
+        assert r * gaps[k] <= SILHOUETTE_PX  # within the tolerance …
+        assert k == 0 or r * gaps[k - 1] > SILHOUETTE_PX  # … and the next coarser is not
+    assert SPHERE_LEVELS[level[2]] == 4  # a 34-px joint at 1280×720: 320 triangles
+
+
+@pytest.mark.parametrize("radius_px", [5.0, 17.0, 60.0])
+def test_a_sphere_fills_its_true_outline_at_every_level(radius_px):
+    """A sphere rendered 4× multisampled covers the true circle of its projected radius: every
+    pixel more than a pixel inside is lit, every pixel more than a pixel outside is background,
+    and the covered area is π r² within the outline tolerance."""
+    from myoarm.host.render.geometry import FrameInstances
+
+    size = 4 * int(radius_px) + 16
+    # far above the ground: no grid line, no shade in view
+    camera = Camera(target=(0.0, 0.0, 5.0), distance=1.0, elevation=0.0)
+    # a sphere at the target of radius r m is r / (d tan(fov/2)) · size / 2 px across… solved
+    # for the radius in m that gives radius_px (perspective: the outline's tangent cone)
+    k = radius_px / (0.5 * size / np.tan(0.5 * camera.fov_y))
+    r = k / np.sqrt(1.0 + k * k)
+    model = np.diag([r, r, r, 1.0])
+    model[2, 3] = 5.0
+    model = model.astype(np.float32)[None]
+    colour = np.array([[0.9, 0.9, 0.9, 1.0]], dtype=np.float32)
+    inst = FrameInstances(np.zeros((0, 4, 4), np.float32), np.zeros((0, 4), np.float32),
+                          model, colour, np.array([[-r, -r, 5 - r], [r, r, 5 + r]]))
+    with OffscreenRenderer(size, size, samples=4) as renderer:
+        image = renderer.frame(inst, camera).astype(float)
+        assert SPHERE_LEVELS[renderer.scene.sphere_levels(model)[0]] == \
+            SPHERE_LEVELS[sphere_levels(np.array([radius_px]))[0]]
+    bg = np.asarray(BACKGROUND) * 255
+    away = np.abs(image - bg).max(axis=-1)  # the unlit side still has the ambient light
+    yy, xx = np.mgrid[0:size, 0:size] + 0.5
+    dist = np.hypot(xx - 0.5 * size, yy - 0.5 * size)
+    assert (np.abs(image[dist > radius_px + 1.0] - bg) <= 1).all()
+    assert (away[dist < radius_px - 1.0] > 20).all()
+    lit = (away > 4).sum()
+    assert abs(lit - np.pi * radius_px ** 2) <= 2 * np.pi * radius_px * 1.0 + 4

@@ -1,10 +1,11 @@
-"""The arm scene in moderngl: unit meshes, instanced drawing, lighting, ground grid, camera.
+"""The arm scene in moderngl: instanced drawing of the unit meshes (host.render.meshes),
+lighting, ground grid, camera.
 
 One draw call per primitive kind (cylinders, thin cylinders — the tendons, with fewer sides —,
-spheres, grid lines); per instance a mat4 model matrix and an RGBA colour in a "16f 4f/i"
-buffer. Numpy matrices are row-major, GL reads column-major: instance matrices are transposed
-before packing. Lighting: Lambert with a light near the camera plus ambient. The same code draws
-into any framebuffer (offscreen or a window).
+spheres — one per level of detail met —, grid lines); per instance a mat4 model matrix and an
+RGBA colour in a "16f 4f/i" buffer. Numpy matrices are row-major, GL reads column-major:
+instance matrices are transposed before packing. Lighting: Lambert with a light near the camera
+plus ambient. The same code draws into any framebuffer (offscreen or a window).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from myoarm.host.render.geometry import FrameInstances
+from myoarm.host.render.meshes import SPHERE_LEVELS, cylinder_mesh, geodesic_mesh, sphere_levels
 
 BACKGROUND = (0.13, 0.14, 0.17)
 GRID_COLOUR = (0.38, 0.40, 0.45)
@@ -80,55 +82,6 @@ uniform vec3 u_colour;
 out vec4 f_colour;
 void main() { f_colour = vec4(u_colour, 1.0); }
 """
-
-
-def cylinder_mesh(segments: int = 24) -> tuple[np.ndarray, np.ndarray]:
-    """Unit cylinder (radius 1, z from -0.5 to 0.5) with caps, indexed: (vertices (n, 6)
-    position+normal rows, triangle indices (k,) uint32), counter-clockwise seen from outside.
-    Indexed, each vertex is shaded once however many triangles share it (llvmpipe shades
-    vertices on the CPU)."""
-    a = np.linspace(0.0, 2.0 * np.pi, segments + 1)
-    c, s = np.cos(a), np.sin(a)
-    zero, one = np.zeros_like(a), np.ones_like(a)
-
-    def ring(z, nx, ny, nz):
-        return np.stack([c, s, np.full_like(a, z), nx, ny, nz], axis=-1)
-
-    n = segments + 1
-    verts = np.concatenate([
-        ring(-0.5, c, s, zero), ring(0.5, c, s, zero),  # side: bottom, top rings
-        ring(0.5, zero, zero, one), ring(-0.5, zero, zero, -one),  # caps' rings
-        [[0, 0, 0.5, 0, 0, 1], [0, 0, -0.5, 0, 0, -1]],  # caps' centres
-    ])
-    j = np.arange(segments)
-    b0, b1, t0, t1 = j, j + 1, n + j, n + j + 1
-    side = np.stack([b0, b1, t1, b0, t1, t0], axis=-1).reshape(-1)
-    top_c, bottom_c = 4 * n, 4 * n + 1
-    top = np.stack([np.full(segments, top_c), 2 * n + j, 2 * n + j + 1], axis=-1).reshape(-1)
-    bottom = np.stack([np.full(segments, bottom_c), 3 * n + j + 1, 3 * n + j],
-                      axis=-1).reshape(-1)
-    return (verts.astype(np.float32),
-            np.concatenate([side, top, bottom]).astype(np.uint32))
-
-
-def sphere_mesh(stacks: int = 16, slices: int = 24) -> tuple[np.ndarray, np.ndarray]:
-    """Unit sphere, indexed: (vertices (n, 6) position+normal rows — the normal is the
-    position —, triangle indices (k,) uint32)."""
-    th = np.linspace(0.0, np.pi, stacks + 1)
-    ph = np.linspace(0.0, 2.0 * np.pi, slices + 1)
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    pts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)],
-                   axis=-1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(stacks), np.arange(slices), indexing="ij")
-    w = slices + 1
-    a, b, c, d = i * w + j, (i + 1) * w + j, (i + 1) * w + j + 1, i * w + j + 1
-    tri = np.stack([a, b, c, a, c, d], axis=-1).reshape(-1, 3)
-    # at the poles one triangle of each quad has two corners on the pole: no area, but llvmpipe
-    # would still shade its vertices and set it up
-    flat = np.zeros((stacks, slices, 2), dtype=bool)
-    flat[0, :, 1] = flat[-1, :, 0] = True
-    return (np.concatenate([pts, pts], axis=1).astype(np.float32),
-            tri[~flat.reshape(-1)].reshape(-1).astype(np.uint32))
 
 
 def grid_lines(half_extent: float, spacing: float = GRID_SPACING, z: float = 0.0) -> np.ndarray:
@@ -242,7 +195,7 @@ class Scene:
         self._kinds = {}
         for kind, (mesh, index) in (("cylinders", cylinder_mesh()),
                                     ("thin cylinders", cylinder_mesh(THIN_SEGMENTS)),
-                                    ("spheres", sphere_mesh())):
+                                    *((("spheres", f), geodesic_mesh(f)) for f in SPHERE_LEVELS)):
             vbo = ctx.buffer(mesh.tobytes())
             ibo = ctx.buffer(index.tobytes())
             inst = ctx.buffer(reserve=64 * 80)
@@ -256,6 +209,9 @@ class Scene:
         self._grid = ctx.vertex_array(self.line_program, [(self._grid_vbo, "3f", "in_pos")])
         self._hud = None
         self._strip = None
+        # set_view's view-projection (unflipped, whole viewport) and px per unit of clip w:
+        # the spheres' size on screen, for their level of detail
+        self._px_scale = (np.eye(4), 1.0)
         from myoarm.host.render.shadow import ContactShade
 
         self._shade = ContactShade(ctx)
@@ -322,6 +278,7 @@ class Scene:
 
         vx, vy, vw, vh = viewport
         view_proj = cam.view_proj(vw / max(vh, 1))
+        self._px_scale = (view_proj, 0.5 * vh / np.tan(0.5 * cam.fov_y))
         if flip_y:
             view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ view_proj
         # the hatches' origin (the scene's top-left corner) in the target's pixels
@@ -366,16 +323,29 @@ class Scene:
         self.ctx.front_face = "cw" if flip_y else "ccw"
         # a cylinder's radius is the length of its model matrix's first column
         thin = np.linalg.norm(instances.cylinders[:, :3, 0], axis=-1) < THIN_RADIUS
+        level = self.sphere_levels(instances.spheres)
         for kind, models, colours in (
             ("cylinders", instances.cylinders[~thin], instances.cylinder_colour[~thin]),
             ("thin cylinders", instances.cylinders[thin], instances.cylinder_colour[thin]),
-            ("spheres", instances.spheres, instances.sphere_colour),
+            *((("spheres", f), instances.spheres[level == k], instances.sphere_colour[level == k])
+              for k, f in enumerate(SPHERE_LEVELS)),
         ):
             n = self._upload(kind, models, colours)
             if n:
                 self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
         self.ctx.disable(moderngl.CULL_FACE)
         self.ctx.front_face = "ccw"
+
+    def sphere_levels(self, spheres: np.ndarray) -> np.ndarray:
+        """Each sphere's level of detail (index into meshes.SPHERE_LEVELS) under the last
+        set_view: from its largest semi-axis (a model matrix column) in px at its centre's
+        depth (perspective: px per m = (viewport height / 2) / tan(fov_y / 2) / clip w)."""
+        m = np.asarray(spheres, dtype=float).reshape(-1, 4, 4)
+        view_proj, scale = self._px_scale
+        w = m[:, :3, 3] @ view_proj[3, :3] + view_proj[3, 3]
+        semi = np.linalg.norm(m[:, :3, :3], axis=1).max(axis=1)
+        # behind or at the camera: the finest
+        return sphere_levels(np.where(w > 1e-9, semi * scale / np.maximum(w, 1e-9), np.inf))
 
     def draw_overlays(self, size: tuple[int, int], lay, hud=None, plots=None,
                       flip_y: bool = False) -> None:
