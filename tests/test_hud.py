@@ -88,6 +88,36 @@ def test_text_texture_is_uploaded_only_when_the_text_changes(renderer, arm):
     assert hud._key is not key
 
 
+@pytest.mark.parametrize("samples", [0, 4])
+def test_the_hud_kept_with_the_ground_shows_each_frames_values(arm, samples):
+    """Offscreen, the bars' frames, the names and the legend live in the ground image and the
+    values are drawn over it each frame: a frame after another with other values is the frame
+    a fresh renderer draws (no stale value, time or fill), with the ground kept; and the HUD
+    in two parts is the one composed image (all lines, text_image) over the bars."""
+    from myoarm.host.render.offscreen import OffscreenRenderer
+
+    inst = build_instances(arm, rest_pose(arm), np.full(4, 0.07), np.zeros(4))
+    first = state(arm)
+    second = HudState(t=1.75, source="computed", env="B", muscle_names=first.muscle_names,
+                      activation=np.array([0.2, 0.9, 0.0, np.nan]),
+                      joint_names=first.joint_names, torque=np.array([-0.5, 2.25]))
+    with OffscreenRenderer(W, H, samples=samples) as kept, \
+            OffscreenRenderer(W, H, samples=samples) as fresh:
+        kept.frame(inst, hud=first)
+        ground = kept._msaa._base[1]
+        image = kept.frame(inst, hud=second)
+        assert kept._msaa._base[1] is ground  # the same names: the ground not redrawn
+        np.testing.assert_array_equal(image, fresh.frame(inst, hud=second))
+        assert not np.array_equal(image, kept.frame(inst, hud=first))
+    # the two parts against the one image: the lines' pixels the same
+    lay = hudmod.layout(second, (W, H))
+    whole = hudmod.text_image(lay)
+    lasting = hudmod.text_image(lay, [k for k in range(len(lay.text)) if k not in lay.changing])
+    changing = hudmod.text_image(lay, lay.changing, legend=False)
+    assert lay.changing and np.array_equal(np.maximum(lasting, changing), whole)
+    assert not (lasting[..., 3].astype(bool) & changing[..., 3].astype(bool)).any()
+
+
 def test_layout_shows_a_dash_for_no_state_and_the_torques(arm):
     lay = hudmod.layout(state(arm), (W, H))
     texts = [t for _, t in lay.text]

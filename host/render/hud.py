@@ -1,10 +1,11 @@
 """The HUD: time, source, environment, per-muscle activation bars and
 joint torques, drawn in screen space in its own column left of the scene, in the same GL pass.
 
-Text is rendered with PIL into one RGBA image, uploaded as a texture only when the text changes
-and drawn as one alpha-blended quad; the bars (outline, dark inside, fill in the muscle colour
-(1, 1 − a, 1 − a)) are quads in one small vertex buffer, one draw call. Layout in pixels, row 0
-at the top, anchored MARGIN px from the top-left corner; the font size follows the image height.
+Text is rendered with PIL into RGBA images (host.render.hud_gl draws them: the lines that stay
+while the names do as one texture, the values' lines from a small one each frame); the bars
+(outline, dark inside, fill in the muscle colour (1, 1 − a, 1 − a)) are quads. Layout in
+pixels, row 0 at the top, anchored MARGIN px from the top-left corner; the font size follows the
+image height.
 The column's width (`column_width`) depends on the names and the image size, never on the
 values, so the scene beside it stays put from frame to frame; what would not fit is wrapped
 (notes) or clipped to the column (scissor), never drawn over the arm.
@@ -98,6 +99,9 @@ class HudLayout:
     legend: tuple[int, int] | None = None  # where the legend image goes in the text image
     marks: tuple[str, ...] | None = None  # the legend's rows (None: all)
     legend_width: int | None = None  # px the legend's labels wrap to
+    changing: tuple[int, ...] = ()  # indices into `text` of the lines that change with the
+    #                                 values (time, values, torques, notes): Hud draws them
+    #                                 apart from the rest, which stays while the names do
 
 
 def font_size(height: int) -> int:
@@ -135,6 +139,7 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
     when, where = f"t = {state.t:.3f} s", f"{state.source}   env {state.env}"
     text = [((x, y), when), ((x, y + line), where)] if split else \
         [((x, y), f"{when}   {where}")]
+    changing = [0]  # the time; the values, torques and notes below
     y += line * len(text)
     name_w = fs * max([2, *(len(n) for n in state.muscle_names)]) * 0.65 + fs // 2
     bar_x0 = int(x + name_w)
@@ -148,15 +153,18 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
         value = "—" if not np.isfinite(a) else f"{a:.2f}"
         word = flag_word(f)
         value = f"{value}  {word}" if word else value
+        changing.append(len(text))
         text.append(((bar_x0 + bar_w + fs // 2, y), value))
         y += line
     if state.torque is not None:
         for name, tau in zip(state.joint_names, np.asarray(state.torque, float), strict=True):
             value = "—" if not np.isfinite(tau) else f"{tau:+.2f} N·m"
+            changing.append(len(text))
             text.append(((x, y), f"τ {name}  {value}"))
             y += line
     for note in state.notes:  # wrapped to the column: a long note never reaches the scene
         for part in wrap_px(note, fs, column - x - MARGIN):
+            changing.append(len(text))
             text.append(((x, y), part))
             y += line
     legend = None
@@ -167,7 +175,7 @@ def layout(state: HudState, image_size: tuple[int, int]) -> HudLayout:
         y = legend[1] + lh
     return HudLayout(font_size=fs, line=line, bars=np.array(bars, dtype=float).reshape(-1, 4),
                      text=text, size=(column, y + MARGIN), legend=legend, marks=marks,
-                     legend_width=column - 2 * MARGIN)
+                     legend_width=column - 2 * MARGIN, changing=tuple(changing))
 
 
 VALUE_ROOM = "0.00  saturated"  # what the column keeps beside a bar (longer words are clipped)
@@ -207,13 +215,14 @@ def column_width(state: HudState, image_size: tuple[int, int]) -> int:
     return _plan(state, image_size)[0]
 
 
-def text_image(lay: HudLayout) -> np.ndarray:
+def text_image(lay: HudLayout, lines=None, legend: bool = True) -> np.ndarray:
     """(h, w, 4) uint8 RGBA: the HUD's text on transparent black (lines composed from the
-    per-line cache), and the legend."""
+    per-line cache) — the lines of index `lines` (None: all) —, and the legend."""
     w, h = lay.size
     image = np.zeros((h, w, 4), dtype=np.uint8)
-    parts = [(pos, _line_image(text, lay.font_size)) for pos, text in lay.text]
-    if lay.legend is not None:
+    parts = [(pos, _line_image(text, lay.font_size))
+             for k, (pos, text) in enumerate(lay.text) if lines is None or k in lines]
+    if legend and lay.legend is not None:
         parts.append((lay.legend, legend_image(lay.font_size, lay.marks, lay.legend_width)))
     for (x, y), part in parts:
         lh, lw = min(part.shape[0], h - y), min(part.shape[1], w - x)
@@ -222,8 +231,10 @@ def text_image(lay: HudLayout) -> np.ndarray:
     return image
 
 
-def bar_quads(state: HudState, lay: HudLayout) -> np.ndarray:
-    """Triangles (n·6, 6) [x, y, r, g, b, a] of the bars: outline, inside, fill."""
+def bar_quads(state: HudState, lay: HudLayout, parts: tuple[int, ...] = (0, 1, 2)
+              ) -> np.ndarray:
+    """Triangles (n·6, 6) [x, y, r, g, b, a] of the bars: outline, inside, fill (`parts` of
+    them, in this order: 0 outline, 1 inside, 2 fill)."""
     a = np.asarray(state.activation, dtype=float)
     m = a.size
     if m == 0:
@@ -233,81 +244,13 @@ def bar_quads(state: HudState, lay: HudLayout) -> np.ndarray:
     filled = np.where(np.isfinite(a), np.clip(a, 0.0, 1.0), 0.0)
     fill = inside.copy()
     fill[:, 2] = inside[:, 0] + filled * (inside[:, 2] - inside[:, 0])
-    rects = np.concatenate([outline, inside, fill])
-    colours = np.concatenate([
+    rects = np.concatenate([(outline, inside, fill)[k] for k in parts])
+    colours = np.concatenate([(
         np.tile(OUTLINE_COLOUR, (m, 1)), np.tile(BAR_INSIDE, (m, 1)),
-        np.stack([np.ones(m), 1 - filled, 1 - filled, np.ones(m)], axis=-1)])
+        np.stack([np.ones(m), 1 - filled, 1 - filled, np.ones(m)], axis=-1))[k] for k in parts])
     x0, y0, x1, y1 = rects.T
     corners = np.stack([np.stack([x0, y0], -1), np.stack([x1, y0], -1), np.stack([x1, y1], -1),
                         np.stack([x0, y0], -1), np.stack([x1, y1], -1), np.stack([x0, y1], -1)],
                        axis=1)  # (n, 6, 2)
     col = np.repeat(colours[:, None, :], 6, axis=1)
     return np.concatenate([corners, col], axis=-1).reshape(-1, 6).astype(np.float32)
-
-
-class Hud:
-    """GL resources of the HUD in one context; `draw` overlays one frame's HUD on the bound fbo."""
-
-    def __init__(self, ctx):
-        self.ctx = ctx
-        self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.tex_program = ctx.program(vertex_shader=_TEX_VERTEX, fragment_shader=_TEX_FRAGMENT)
-        self._bars = ctx.buffer(reserve=6 * 6 * 4 * 3 * 8)
-        self._bars_vao = ctx.vertex_array(self.program, [(self._bars, "2f 4f", "in_pos",
-                                                          "in_colour")])
-        self._quad = ctx.buffer(reserve=6 * 4 * 4)
-        self._quad_vao = ctx.vertex_array(self.tex_program, [(self._quad, "2f 2f", "in_pos",
-                                                              "in_uv")])
-        self._texture = None
-        self._key = None
-
-    def _text_texture(self, lay: HudLayout):
-        key = (lay.size, lay.font_size, tuple(lay.text), lay.legend, lay.marks)
-        if key != self._key:
-            image = text_image(lay)
-            if self._texture is None or self._texture.size != lay.size:
-                if self._texture is not None:
-                    self._texture.release()
-                self._texture = self.ctx.texture(lay.size, 4)
-                self._texture.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
-            self._texture.write(np.ascontiguousarray(image).tobytes())
-            self._key = key
-        return self._texture
-
-    def draw(self, size: tuple[int, int], state: HudState, flip_y: bool = False) -> None:
-        """Draw the HUD into the currently bound framebuffer of `size` (w, h); flip_y: the
-        frame is drawn upside down (see Scene.render)."""
-        import moderngl
-
-        lay = layout(state, size)
-        ctx = self.ctx
-        ctx.disable(moderngl.DEPTH_TEST)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-        ctx.scissor = (0, 0, column_width(state, size), size[1])  # its column only
-        try:
-            u_size = tuple(float(v) for v in size)
-            quads = bar_quads(state, lay)
-            if quads.shape[0]:
-                data = quads.tobytes()
-                if len(data) > self._bars.size:
-                    self._bars.orphan(len(data))
-                self._bars.write(data)
-                self.program["u_size"].value = u_size
-                self.program["u_flip"].value = -1.0 if flip_y else 1.0
-                self._bars_vao.render(moderngl.TRIANGLES, vertices=quads.shape[0])
-            texture = self._text_texture(lay)
-            w, h = lay.size
-            # texture row 0 is the image's top row: uv v = 0 at the top edge
-            quad = np.array([[0, 0, 0, 0], [w, 0, 1, 0], [w, h, 1, 1],
-                             [0, 0, 0, 0], [w, h, 1, 1], [0, h, 0, 1]], dtype=np.float32)
-            self._quad.write(quad.tobytes())
-            texture.use(0)
-            self.tex_program["u_size"].value = u_size
-            self.tex_program["u_flip"].value = -1.0 if flip_y else 1.0
-            self.tex_program["u_text"].value = 0
-            self._quad_vao.render(moderngl.TRIANGLES)
-        finally:
-            ctx.scissor = None
-            ctx.disable(moderngl.BLEND)
-            ctx.enable(moderngl.DEPTH_TEST)

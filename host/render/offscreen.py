@@ -93,6 +93,7 @@ class OffscreenRenderer:
         grid, the strip chart's panels: host.render.msaa), with MSAA the 4× samples only where
         the arm is; the HUD, the legend and the strip chart (pixel-aligned quads, text, lines
         with smooth edges) look the same drawn single-sampled."""
+        from myoarm.host.render.hud import layout
         from myoarm.host.render.layout import gl_viewport
         from myoarm.host.render.msaa import MultisampledScene
         from myoarm.host.render.strip_chart import with_traces
@@ -102,20 +103,30 @@ class OffscreenRenderer:
         if self._msaa is None:
             self._msaa = MultisampledScene(self.ctx, self.scene, self.samples)
         cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
-        strip = ground = None
+        # what changes only with the names, the series' ranges and the legend's marks — the
+        # HUD's bars' frames, names and legend, the chart's panels, frames and labels — is
+        # kept in the ground image, as the grid is; each frame draws the rest over it
+        keys, lasting = [], []
+        if hud is not None:
+            hud_gl = self.scene.hud()
+            hud_lay = layout(hud, size)
+            keys.append(hud_gl.lasting_key(hud, hud_lay))
+            lasting.append(lambda: hud_gl.draw_lasting(size, hud, hud_lay, flip_y=True))
+        strip = None
         if plots is not None and lay.plots is not None:
-            # the chart's panels, frames and labels change with the series' names and ranges
-            # only: kept in the ground image, as the grid is; each frame draws the traces
             strip = self.scene.strip_chart()
             chart, fs = strip.prepare(plots, lay.plots, traces=False)
-            ground = (strip.static_key(chart, lay.plots, fs),
-                      lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
+            keys.append(strip.static_key(chart, lay.plots, fs))
+            lasting.append(lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
 
         def overlays() -> None:  # outside the scene's viewport: drawn while the arm rasterises
-            self.scene.draw_overlays(size, lay, hud, None, flip_y=True)
+            self.ctx.viewport = (0, 0, *size)
+            if hud is not None:
+                hud_gl.draw_changing(size, hud, hud_lay, flip_y=True)
             if strip is not None:  # the traces' numpy, too, while llvmpipe's threads work
                 strip.draw_traces(size, with_traces(chart, plots, fs), lay.plots, flip_y=True)
 
+        ground = (tuple(keys), lambda: [draw() for draw in lasting]) if keys else None
         self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
                         overlays, ground)
 

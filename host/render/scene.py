@@ -355,13 +355,17 @@ class Scene:
         renderer draws them after the resolve (host.render.offscreen)."""
         self.ctx.viewport = (0, 0, *size)
         if hud is not None:
-            if self._hud is None:
-                from myoarm.host.render.hud import Hud
-
-                self._hud = Hud(self.ctx)
-            self._hud.draw(size, hud, flip_y)
+            self.hud().draw(size, hud, flip_y)
         if plots is not None and lay.plots is not None:
             self.strip_chart().draw(size, plots, lay.plots, flip_y)
+
+    def hud(self):
+        """The HUD's GL resources (host.render.hud_gl.Hud), made on first use."""
+        if self._hud is None:
+            from myoarm.host.render.hud_gl import Hud
+
+            self._hud = Hud(self.ctx)
+        return self._hud
 
     def strip_chart(self):
         """The strip chart's GL resources (host.render.strip_gl.StripChart), made on first use."""
