@@ -2,13 +2,14 @@
 
 On llvmpipe every pixel of a 4× target costs four in the clear, the fill and the resolve, and
 most of the scene's pixels are ground. So the ground (background and grid, multisampled) is
-drawn once per camera into `base`; each frame copies it, draws the contact shade over it
+drawn once per camera into a texture; each frame draws it, the contact shade over it
 single-sampled (a smooth disc), and only the arm is drawn multisampled, into a target the size
-of its box on screen (`screen_box`), on transparent black. Resolved, that target holds the
-arm premultiplied by its coverage, and blended ONE, ONE_MINUS_SRC_ALPHA over the frame it gives
-the multisampled picture's edges. The grid is drawn into the arm's target too, depth only:
-where a grid line lies in front of the arm (parts below the ground) the arm's samples stay
-empty and the line in `base` shows through.
+of its box on screen (`screen_box`), on transparent black. Its samples averaged (the resolve,
+in the pass that blends it), that target holds the arm premultiplied by its coverage, and
+blended ONE, ONE_MINUS_SRC_ALPHA over the frame it gives the multisampled picture's edges.
+The grid is drawn into the arm's target too, depth only: where a grid line lies in front of
+the arm (parts below the ground) the arm's samples stay empty and the ground's line shows
+through.
 """
 
 from __future__ import annotations
@@ -35,6 +36,22 @@ uniform sampler2D u_image;
 in vec2 v_uv;
 out vec4 f_colour;
 void main() { f_colour = texture(u_image, v_uv); }
+"""
+
+# the arm's samples averaged where they are drawn over the frame: the resolve and the blend in
+# one pass (a draw, queued behind the arm; a resolving blit would wait for it)
+_RESOLVE_FRAGMENT = """
+#version 330
+uniform sampler2DMS u_arm;
+uniform int u_samples;
+uniform ivec2 u_origin;  // the arm target's corner in the frame's pixels
+out vec4 f_colour;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy) - u_origin;
+    vec4 sum = vec4(0.0);
+    for (int k = 0; k < u_samples; ++k) sum += texelFetch(u_arm, p, k);
+    f_colour = sum / float(u_samples);
+}
 """
 
 
@@ -85,18 +102,17 @@ def target_window(box: tuple[int, int, int, int], size: tuple[int, int]
 
 
 class _Target:
-    """A multisampled colour + depth target of `size` and the texture it resolves into."""
+    """A multisampled colour texture + depth target of `size` (its samples read by the
+    resolving pass)."""
 
     def __init__(self, ctx, size: tuple[int, int], samples: int):
-        self._colour = ctx.renderbuffer(size, 4, samples=samples)
+        self.texture = ctx.texture(size, 4, samples=samples)
         self._depth = ctx.depth_renderbuffer(size, samples=samples)
-        self.fbo = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
-        self.texture = ctx.texture(size, 4)
-        self.texture.filter = (ctx.NEAREST, ctx.NEAREST)  # texel = pixel: no filtering
-        self.resolved = ctx.framebuffer(color_attachments=[self.texture])
+        self.fbo = ctx.framebuffer(color_attachments=[self.texture],
+                                   depth_attachment=self._depth)
 
     def release(self) -> None:
-        for obj in (self.resolved, self.texture, self.fbo, self._colour, self._depth):
+        for obj in (self.fbo, self.texture, self._depth):
             obj.release()
 
 
@@ -110,26 +126,45 @@ class MultisampledScene:
         self._base = None  # (key, fbo, renderbuffer): the ground of one camera and layout
         self._targets: dict[tuple[int, int], _Target] = {}
         self.program = ctx.program(vertex_shader=_PASTE_VERTEX, fragment_shader=_PASTE_FRAGMENT)
+        self.resolve = ctx.program(vertex_shader=_PASTE_VERTEX, fragment_shader=_RESOLVE_FRAGMENT)
         corners = np.array([-1, -1, 1, -1, 1, 1, -1, -1, 1, 1, -1, 1], dtype=np.float32)
         self._vbo = ctx.buffer(corners.tobytes())
         self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f", "in_pos")])
+        self._resolve_vao = ctx.vertex_array(self.resolve, [(self._vbo, "2f", "in_pos")])
 
     def draw(self, image, viewport: tuple[int, int, int, int], instances: FrameInstances,
              cam: Camera, meanwhile=None, ground=None) -> None:
         """Background, grid, shade and arm into the fbo `image` (single-sampled), the scene in
         its GL `viewport`, drawn upside down (Scene.render's flip_y). `meanwhile()` (or None)
         draws into `image` outside the viewport (the HUD, the strip chart) while llvmpipe's
-        threads rasterise the arm: binding `image` again flushes the arm's target without
-        waiting for it, and the resolve waits. `ground`: None or (key, draw) — `draw()` adds
-        to the ground image what stays the same while `key` does (the strip chart's panels)."""
+        threads rasterise the arm: the arm is drawn first, and nothing after it is a blit
+        (llvmpipe's blits and texture copies wait for every queued draw), so the frame's
+        draws are all queued before the first wait, the read-back. `ground`: None or (key,
+        draw) — `draw()` adds to the ground image what stays the same while `key` does (the
+        HUD's frames and names, the strip chart's panels)."""
         import moderngl
 
         ctx, scene = self.ctx, self.scene
-        ctx.copy_framebuffer(image, self._ground(image.size, viewport, cam, ground))
-        image.use()
-        vp = scene.set_view(cam, viewport, flip_y=True)
-        scene.draw_shade(vp, instances)
+        ground = self._ground(image.size, viewport, cam, ground)
+
+        def over_ground() -> None:  # the image: the ground, the shade and `meanwhile`
+            image.use()
+            # drawn, not blitted: llvmpipe's blit copies at once and waits for the arm
+            ctx.viewport = (0, 0, *image.size)
+            ctx.disable(moderngl.DEPTH_TEST)
+            ground[1].use(0)
+            self.program["u_image"].value = 0
+            self._vao.render(moderngl.TRIANGLES)
+            ctx.enable(moderngl.DEPTH_TEST)
+            scene.draw_shade(scene.set_view(cam, viewport, flip_y=True), instances)
+            if meanwhile is not None:
+                meanwhile()
+
         if not self.samples:  # the ground's depth came with it: the arm straight on top
+            ctx.copy_framebuffer(image, ground[0])
+            image.use()
+            vp = scene.set_view(cam, viewport, flip_y=True)
+            scene.draw_shade(vp, instances)
             scene.draw_arm(instances, flip_y=True)
             if meanwhile is not None:
                 meanwhile()
@@ -137,9 +172,9 @@ class MultisampledScene:
         view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ cam.view_proj(viewport[2] / viewport[3])
         box = screen_box(instances, view_proj, viewport[2:])
         if box is None:
-            if meanwhile is not None:
-                meanwhile()
+            over_ground()
             return
+        # the arm first: llvmpipe's threads rasterise it while the image is composed
         window = target_window(box, viewport[2:])
         target = self._target(window[2:])
         target.fbo.use()
@@ -152,18 +187,18 @@ class MultisampledScene:
         target.fbo.color_mask = (True, True, True, True)
         target.fbo.use()
         scene.draw_arm(instances, flip_y=True)
-        if meanwhile is not None:
-            image.use()
-            meanwhile()
-        ctx.copy_framebuffer(target.resolved, target.fbo)
+        over_ground()
         image.use()
-        ctx.viewport = (viewport[0] + window[0], viewport[1] + window[1], *window[2:])
+        origin = (viewport[0] + window[0], viewport[1] + window[1])
+        ctx.viewport = (*origin, *window[2:])
         ctx.disable(moderngl.DEPTH_TEST)
         ctx.enable(moderngl.BLEND)
         ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA  # premultiplied
         target.texture.use(0)
-        self.program["u_image"].value = 0
-        self._vao.render(moderngl.TRIANGLES)
+        self.resolve["u_arm"].value = 0
+        self.resolve["u_samples"].value = self.samples
+        self.resolve["u_origin"].value = origin
+        self._resolve_vao.render(moderngl.TRIANGLES)
         ctx.disable(moderngl.BLEND)
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         ctx.enable(moderngl.DEPTH_TEST)
@@ -174,10 +209,11 @@ class MultisampledScene:
         viewport and extra key."""
         key = (tuple(size), tuple(viewport), cam, None if extra is None else extra[0])
         if self._base is not None and self._base[0] == key:
-            return self._base[1]
+            return self._base[1:3]
         if self._base is not None:
             for obj in self._base[1:]:
-                obj.release()
+                if obj is not None:
+                    obj.release()
         ctx = self.ctx
         colour = ctx.renderbuffer(size, 4, samples=self.samples)
         depth = ctx.depth_renderbuffer(size, samples=self.samples)
@@ -187,22 +223,23 @@ class MultisampledScene:
         drawn.clear(*BACKGROUND, 1.0)
         self.scene.set_view(cam, viewport, flip_y=True)
         self.scene.draw_grid()
-        if self.samples:
-            rb = ctx.renderbuffer(size, 4)
-            base = ctx.framebuffer(color_attachments=[rb])
+        if self.samples:  # resolved into a texture, drawn into each frame
+            texture = ctx.texture(size, 4)
+            texture.filter = (ctx.NEAREST, ctx.NEAREST)  # texel = pixel: no filtering
+            base = ctx.framebuffer(color_attachments=[texture])
             ctx.copy_framebuffer(base, drawn)
             for obj in (drawn, colour, depth):
                 obj.release()
-            kept = (base, rb)
+            kept = (base, texture)
         else:  # single-sampled, the ground keeps its depth: copied with it, the grid still
             #    hides what lies below the ground behind its lines
-            base, kept = drawn, (drawn, colour, depth)
+            base, kept = drawn, (drawn, None, colour, depth)
         if extra is not None:
             base.use()
             ctx.viewport = (0, 0, *size)
             extra[1]()
         self._base = (key, *kept)
-        return base
+        return kept[:2]
 
     def _target(self, size: tuple[int, int]) -> _Target:
         size = (int(size[0]), int(size[1]))
