@@ -251,3 +251,23 @@ def test_a_sphere_fills_its_true_outline_at_every_level(radius_px):
     assert (away[dist < radius_px - 1.0] > 20).all()
     lit = (away > 4).sum()
     assert abs(lit - np.pi * radius_px ** 2) <= 2 * np.pi * radius_px * 1.0 + 4
+
+
+@pytest.mark.parametrize("size", [(1, 1), (3, 2), (7, 5), (320, 240)])
+def test_the_rgb_of_an_rgba_read_back_drops_alpha_only(size):
+    from myoarm.host.render.offscreen import rgb_of
+
+    w, h = size
+    rgba = np.random.default_rng(w * h).integers(0, 256, (h, w, 4), dtype=np.uint8)
+    rgb = rgb_of(bytearray(rgba.tobytes()), w, h)
+    assert rgb.shape == (h, w, 3) and rgb.flags.c_contiguous and not rgb.flags.writeable
+    np.testing.assert_array_equal(rgb, rgba[..., :3])
+
+
+def test_a_frame_is_gls_own_rgb_read_back(renderer, arm, thesis):
+    """frame() reads RGBA and drops alpha itself: the pixels GL's RGB read-back gives."""
+    inst = build_instances(arm, thesis.q[3], thesis.activation[3], np.zeros(len(arm.muscles)))
+    image = renderer.frame(inst)
+    with renderer.ctx:
+        want = renderer.fbo.read(components=3, alignment=1)
+    np.testing.assert_array_equal(image, np.frombuffer(want, np.uint8).reshape(image.shape))

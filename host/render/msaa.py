@@ -2,7 +2,7 @@
 
 On llvmpipe every pixel of a 4× target costs four in the clear, the fill and the resolve, and
 most of the scene's pixels are ground. So the ground (background and grid, multisampled) is
-drawn once per camera into a texture; each frame draws it, the contact shade over it
+drawn once per camera into `base`; each frame copies it, draws the contact shade over it
 single-sampled (a smooth disc), and only the arm is drawn multisampled, into a target the size
 of its box on screen (`screen_box`), on transparent black. Its samples averaged (the resolve,
 in the pass that blends it), that target holds the arm premultiplied by its coverage, and
@@ -137,9 +137,9 @@ class MultisampledScene:
         """Background, grid, shade and arm into the fbo `image` (single-sampled), the scene in
         its GL `viewport`, drawn upside down (Scene.render's flip_y). `meanwhile()` (or None)
         draws into `image` outside the viewport (the HUD, the strip chart) while llvmpipe's
-        threads rasterise the arm: the arm is drawn first, and nothing after it is a blit
-        (llvmpipe's blits and texture copies wait for every queued draw), so the frame's
-        draws are all queued before the first wait, the read-back. `ground`: None or (key,
+        threads rasterise the arm: the ground is copied first, then the arm drawn, and nothing
+        after it is a blit (llvmpipe's blits wait for every queued draw), so the frame's draws
+        are all queued before the first wait, the read-back. `ground`: None or (key,
         draw) — `draw()` adds to the ground image what stays the same while `key` does (the
         HUD's frames and names, the strip chart's panels)."""
         import moderngl
@@ -147,21 +147,17 @@ class MultisampledScene:
         ctx, scene = self.ctx, self.scene
         ground = self._ground(image.size, viewport, cam, ground)
 
-        def over_ground() -> None:  # the image: the ground, the shade and `meanwhile`
+        # llvmpipe's blit is a copy made at once (0.1 ms at 1280×720; drawing the ground as a
+        # textured quad costs 2.5), waiting for every draw queued: first, before any
+        ctx.copy_framebuffer(image, ground)
+
+        def over_ground() -> None:  # the image: the shade and `meanwhile`, over the ground
             image.use()
-            # drawn, not blitted: llvmpipe's blit copies at once and waits for the arm
-            ctx.viewport = (0, 0, *image.size)
-            ctx.disable(moderngl.DEPTH_TEST)
-            ground[1].use(0)
-            self.program["u_image"].value = 0
-            self._vao.render(moderngl.TRIANGLES)
-            ctx.enable(moderngl.DEPTH_TEST)
             scene.draw_shade(scene.set_view(cam, viewport, flip_y=True), instances)
             if meanwhile is not None:
                 meanwhile()
 
         if not self.samples:  # the ground's depth came with it: the arm straight on top
-            ctx.copy_framebuffer(image, ground[0])
             image.use()
             vp = scene.set_view(cam, viewport, flip_y=True)
             scene.draw_shade(vp, instances)
@@ -209,11 +205,10 @@ class MultisampledScene:
         viewport and extra key."""
         key = (tuple(size), tuple(viewport), cam, None if extra is None else extra[0])
         if self._base is not None and self._base[0] == key:
-            return self._base[1:3]
+            return self._base[1]
         if self._base is not None:
             for obj in self._base[1:]:
-                if obj is not None:
-                    obj.release()
+                obj.release()
         ctx = self.ctx
         colour = ctx.renderbuffer(size, 4, samples=self.samples)
         depth = ctx.depth_renderbuffer(size, samples=self.samples)
@@ -223,23 +218,22 @@ class MultisampledScene:
         drawn.clear(*BACKGROUND, 1.0)
         self.scene.set_view(cam, viewport, flip_y=True)
         self.scene.draw_grid()
-        if self.samples:  # resolved into a texture, drawn into each frame
-            texture = ctx.texture(size, 4)
-            texture.filter = (ctx.NEAREST, ctx.NEAREST)  # texel = pixel: no filtering
-            base = ctx.framebuffer(color_attachments=[texture])
+        if self.samples:
+            rb = ctx.renderbuffer(size, 4)
+            base = ctx.framebuffer(color_attachments=[rb])
             ctx.copy_framebuffer(base, drawn)
             for obj in (drawn, colour, depth):
                 obj.release()
-            kept = (base, texture)
+            kept = (base, rb)
         else:  # single-sampled, the ground keeps its depth: copied with it, the grid still
             #    hides what lies below the ground behind its lines
-            base, kept = drawn, (drawn, None, colour, depth)
+            base, kept = drawn, (drawn, colour, depth)
         if extra is not None:
             base.use()
             ctx.viewport = (0, 0, *size)
             extra[1]()
         self._base = (key, *kept)
-        return kept[:2]
+        return base
 
     def _target(self, size: tuple[int, int]) -> _Target:
         size = (int(size[0]), int(size[1]))

@@ -43,6 +43,20 @@ def create_context():
         ) from exc
 
 
+def rgb_of(rgba, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) uint8, read-only, new memory: the RGB of `rgba` (W·H·4 bytes). Each pixel's
+    4 bytes are written as one uint32 at a 3-byte step, in order, so the next pixel's red
+    overwrites its alpha (the last one's lands in a spare byte): 0.4 ms at 1280×720, where
+    numpy's copy of [..., :3] takes 5.5 ms and PIL's RGBX decoder 0.7."""
+    n = width * height
+    out = np.empty(3 * n + 1, dtype=np.uint8)
+    steps = np.ndarray((n,), dtype=np.uint32, buffer=out, strides=(3,))
+    steps[:] = np.frombuffer(rgba, dtype=np.uint32, count=n)
+    rgb = out[:-1].reshape(height, width, 3)
+    rgb.setflags(write=False)
+    return rgb
+
+
 class OffscreenRenderer:
     """Renders FrameInstances into (H, W, 3) uint8 images, top row first."""
 
@@ -78,15 +92,9 @@ class OffscreenRenderer:
             # drawn upside down: GL reads rows bottom-up, so the image comes back top first
             self._render_over_ground(instances, camera, hud, plots)
             # RGBA is llvmpipe's own layout (a copy, 0.2–0.3 ms at 1280×720; RGB: a per-pixel
-            # conversion, 1.5 ms); PIL maps it as its RGB image (4 bytes a pixel) and packs
-            # it in 0.7 ms (numpy's strided copy of [..., :3]: 6 ms)
+            # conversion, 1.5 ms)
             self.fbo.read_into(self._rgba, components=4, alignment=1)
-        from PIL import Image
-
-        rgb = Image.frombuffer("RGB", (self.width, self.height), self._rgba, "raw", "RGBX", 0,
-                               1).tobytes("raw", "RGB")
-        # read-only (fresh bytes, not reused): every caller saves or composes it
-        return np.frombuffer(rgb, dtype=np.uint8).reshape(self.height, self.width, 3)
+        return rgb_of(self._rgba, self.width, self.height)
 
     def _render_over_ground(self, instances, camera, hud, plots) -> None:
         """Scene.render's picture over a ground image kept from frame to frame (background,
