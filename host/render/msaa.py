@@ -175,7 +175,7 @@ class MultisampledScene:
         target = self._target(window[2:])
         target.fbo.use()
         ctx.viewport = (0, 0, *window[2:])
-        target.fbo.clear(0.0, 0.0, 0.0, 0.0, 1.0)
+        target.fbo.clear(0.0, 0.0, 0.0, 0.0, 1.0)  # whole: llvmpipe clears whole tiles faster
         scene.set_view(cam, viewport, flip_y=True, window=window)
         target.fbo.color_mask = (False, False, False, False)  # the grid's depth only
         target.fbo.use()  # moderngl sets the mask when the fbo is bound
@@ -194,7 +194,11 @@ class MultisampledScene:
         self.resolve["u_arm"].value = 0
         self.resolve["u_samples"].value = self.samples
         self.resolve["u_origin"].value = origin
+        # only the box is resolved (≈ 4/5 of the window): nothing is drawn outside it
+        ctx.scissor = (viewport[0] + box[0], viewport[1] + box[1], box[2] - box[0],
+                       box[3] - box[1])
         self._resolve_vao.render(moderngl.TRIANGLES)
+        ctx.scissor = None
         ctx.disable(moderngl.BLEND)
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         ctx.enable(moderngl.DEPTH_TEST)
