@@ -271,3 +271,18 @@ def test_a_frame_is_gls_own_rgb_read_back(renderer, arm, thesis):
     with renderer.ctx:
         want = renderer.fbo.read(components=3, alignment=1)
     np.testing.assert_array_equal(image, np.frombuffer(want, np.uint8).reshape(image.shape))
+
+
+def test_only_a_chains_inner_segments_go_without_caps():
+    from myoarm.host.render.geometry import segment_matrices
+    from myoarm.host.render.meshes import joined_segments
+
+    r = 0.003
+    bent = np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.02, 0.005], [0.0, 0.03, 0.0]])
+    chain = segment_matrices(bent[:-1], bent[1:], r, pad=r)
+    apart = segment_matrices(bent[:-1] + [0.0, 0.0, 0.05], bent[1:] + [0.0, 0.0, 0.05], r,
+                             pad=r)
+    lone = segment_matrices(np.array([[0.0, 0.5, 0.5]]), np.array([[0.0, 0.52, 0.5]]), r, pad=r)
+    joined = joined_segments(np.concatenate([chain, apart, lone]).astype(np.float32))
+    # each chain's two ends keep their caps, its inner segment does not; a lone one keeps its
+    np.testing.assert_array_equal(joined, [False, True, False, False, True, False, False])

@@ -16,7 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from myoarm.host.render.geometry import FrameInstances
-from myoarm.host.render.meshes import SPHERE_LEVELS, cylinder_mesh, geodesic_mesh, sphere_levels
+from myoarm.host.render.meshes import (
+    SPHERE_LEVELS,
+    cylinder_mesh,
+    geodesic_mesh,
+    joined_segments,
+    sphere_levels,
+)
 
 BACKGROUND = (0.13, 0.14, 0.17)
 GRID_COLOUR = (0.38, 0.40, 0.45)
@@ -193,8 +199,12 @@ class Scene:
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self.line_program = ctx.program(vertex_shader=_LINE_VERTEX, fragment_shader=_LINE_FRAGMENT)
         self._kinds = {}
+        thin_mesh, thin_index = cylinder_mesh(THIN_SEGMENTS)
         for kind, (mesh, index) in (("cylinders", cylinder_mesh()),
-                                    ("thin cylinders", cylinder_mesh(THIN_SEGMENTS)),
+                                    ("thin cylinders", (thin_mesh, thin_index)),
+                                    # a chain's inner segments: the side only (its first
+                                    # 6 · THIN_SEGMENTS indices), the caps hidden inside
+                                    ("thin tubes", (thin_mesh, thin_index[:6 * THIN_SEGMENTS])),
                                     *((("spheres", f), geodesic_mesh(f)) for f in SPHERE_LEVELS)):
             vbo = ctx.buffer(mesh.tobytes())
             ibo = ctx.buffer(index.tobytes())
@@ -323,10 +333,14 @@ class Scene:
         self.ctx.front_face = "cw" if flip_y else "ccw"
         # a cylinder's radius is the length of its model matrix's first column
         thin = np.linalg.norm(instances.cylinders[:, :3, 0], axis=-1) < THIN_RADIUS
+        tube = np.zeros_like(thin)
+        tube[thin] = joined_segments(instances.cylinders[thin])
+        capped = thin & ~tube
         level = self.sphere_levels(instances.spheres)
         for kind, models, colours in (
             ("cylinders", instances.cylinders[~thin], instances.cylinder_colour[~thin]),
-            ("thin cylinders", instances.cylinders[thin], instances.cylinder_colour[thin]),
+            ("thin cylinders", instances.cylinders[capped], instances.cylinder_colour[capped]),
+            ("thin tubes", instances.cylinders[tube], instances.cylinder_colour[tube]),
             *((("spheres", f), instances.spheres[level == k], instances.sphere_colour[level == k])
               for k, f in enumerate(SPHERE_LEVELS)),
         ):
