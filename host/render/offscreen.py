@@ -43,6 +43,20 @@ def create_context():
         ) from exc
 
 
+def rgb_of(rgba, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) uint8, read-only, new memory: the RGB of `rgba` (W·H·4 bytes). Each pixel's
+    4 bytes are written as one uint32 at a 3-byte step, in order, so the next pixel's red
+    overwrites its alpha (the last one's lands in a spare byte): 0.4 ms at 1280×720, where
+    numpy's copy of [..., :3] takes 5.5 ms and PIL's RGBX decoder 0.7."""
+    n = width * height
+    out = np.empty(3 * n + 1, dtype=np.uint8)
+    steps = np.ndarray((n,), dtype=np.uint32, buffer=out, strides=(3,))
+    steps[:] = np.frombuffer(rgba, dtype=np.uint32, count=n)
+    rgb = out[:-1].reshape(height, width, 3)
+    rgb.setflags(write=False)
+    return rgb
+
+
 class OffscreenRenderer:
     """Renders FrameInstances into (H, W, 3) uint8 images, top row first."""
 
@@ -60,6 +74,7 @@ class OffscreenRenderer:
             color_attachments=[self.ctx.renderbuffer(size, 4)],
             depth_attachment=self.ctx.depth_renderbuffer(size) if samples == 0 else None,
         )
+        self._rgba = bytearray(4 * self.width * self.height)  # the read-back's buffer, reused
         self.scene = Scene(self.ctx)
         self._msaa = None  # host.render.msaa.MultisampledScene, made on first use
 
@@ -76,37 +91,50 @@ class OffscreenRenderer:
         with self.ctx:  # make this context current (several renderers may coexist)
             # drawn upside down: GL reads rows bottom-up, so the image comes back top first
             self._render_over_ground(instances, camera, hud, plots)
-            raw = self.fbo.read(components=3, alignment=1)
-        # read-only (the bytes GL gave, not copied): every caller saves or composes it
-        return np.frombuffer(raw, dtype=np.uint8).reshape(self.height, self.width, 3)
+            # RGBA is llvmpipe's own layout (a copy, 0.2–0.3 ms at 1280×720; RGB: a per-pixel
+            # conversion, 1.5 ms)
+            self.fbo.read_into(self._rgba, components=4, alignment=1)
+        return rgb_of(self._rgba, self.width, self.height)
 
     def _render_over_ground(self, instances, camera, hud, plots) -> None:
         """Scene.render's picture over a ground image kept from frame to frame (background,
         grid, the strip chart's panels: host.render.msaa), with MSAA the 4× samples only where
         the arm is; the HUD, the legend and the strip chart (pixel-aligned quads, text, lines
         with smooth edges) look the same drawn single-sampled."""
+        from myoarm.host.render.hud import layout
         from myoarm.host.render.layout import gl_viewport
         from myoarm.host.render.msaa import MultisampledScene
+        from myoarm.host.render.strip_chart import with_traces
 
         size = (self.width, self.height)
         lay = self.scene.layout(size, hud, plots)
         if self._msaa is None:
             self._msaa = MultisampledScene(self.ctx, self.scene, self.samples)
         cam = camera or Camera.fit(instances.bounds, lay.scene_aspect)
-        strip = ground = None
+        # what changes only with the names, the series' ranges and the legend's marks — the
+        # HUD's bars' frames, names and legend, the chart's panels, frames and labels — is
+        # kept in the ground image, as the grid is; each frame draws the rest over it
+        keys, lasting = [], []
+        if hud is not None:
+            hud_gl = self.scene.hud()
+            hud_lay = layout(hud, size)
+            keys.append(hud_gl.lasting_key(hud, hud_lay))
+            lasting.append(lambda: hud_gl.draw_lasting(size, hud, hud_lay, flip_y=True))
+        strip = None
         if plots is not None and lay.plots is not None:
-            # the chart's panels, frames and labels change with the series' names and ranges
-            # only: kept in the ground image, as the grid is; each frame draws the traces
             strip = self.scene.strip_chart()
-            chart, fs = strip.prepare(plots, lay.plots)
-            ground = (strip.static_key(chart, lay.plots, fs),
-                      lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
+            chart, fs = strip.prepare(plots, lay.plots, traces=False)
+            keys.append(strip.static_key(chart, lay.plots, fs))
+            lasting.append(lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
 
         def overlays() -> None:  # outside the scene's viewport: drawn while the arm rasterises
-            self.scene.draw_overlays(size, lay, hud, None, flip_y=True)
-            if strip is not None:
-                strip.draw_traces(size, chart, lay.plots, flip_y=True)
+            self.ctx.viewport = (0, 0, *size)
+            if hud is not None:
+                hud_gl.draw_changing(size, hud, hud_lay, flip_y=True)
+            if strip is not None:  # the traces' numpy, too, while llvmpipe's threads work
+                strip.draw_traces(size, with_traces(chart, plots, fs), lay.plots, flip_y=True)
 
+        ground = (tuple(keys), lambda: [draw() for draw in lasting]) if keys else None
         self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
                         overlays, ground)
 
