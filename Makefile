@@ -24,7 +24,7 @@ LINT := $(BIN)/ruff check host sim bench firmware_profiles configs tests
 # as a child process on a pty, `myoarm live`, wall-clock timing) and the long `slow` runs.
 check: $(STAMP)
 	$(LINT)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not realtime and not slow"
+	$(BIN)/python -m pytest -q -n 2 -m "not realtime and not slow"
 
 # Everything (CI runs this): ruff and the whole suite, real-time and slow tests included. The
 # tests off the wall clock on two workers; the real-time ones (the emulator on a pty, live runs,
@@ -32,8 +32,8 @@ check: $(STAMP)
 # that measure time or CPU (marker timing) last, alone.
 test: $(STAMP)
 	$(LINT)
-	$(BIN)/python -m pytest -n 2 --dist loadgroup -m "not realtime" --durations=15
-	$(BIN)/python -m pytest -n 2 --dist loadgroup -m "realtime and not timing" --durations=15
+	$(BIN)/python -m pytest -n 2 -m "not realtime" --durations=15
+	$(BIN)/python -m pytest -n 2 -m "realtime and not timing" --durations=15
 	$(BIN)/python -m pytest -m timing --durations=15
 
 # LeRobot's own Koch follower code against the emulated Koch arm (tests/test_lerobot_koch.py),

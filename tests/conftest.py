@@ -91,7 +91,7 @@ def one_error(capsys):
 def pytest_collection_modifyitems(config, items):  # noqa: ARG001 - pytest's hook signature
     """Long tests first, so that pytest-xdist's workers do not end on one of them alone: the
     modules that hold `slow` tests before the others (each module's tests kept together and in
-    order, for its fixtures; a module pinned to one worker first of all), and the examples'
+    order, for its fixtures; a module of slow tests only first of all), and the examples'
     sessions by their number of commands."""
     modules: dict[str, list] = {}
     for item in items:
@@ -103,9 +103,9 @@ def pytest_collection_modifyitems(config, items):  # noqa: ARG001 - pytest's hoo
             return 0
         return -sum(1 for e in item.module.EXAMPLES if e.session == session)
 
-    def rank(group) -> tuple[bool, bool]:  # an xdist_group (one worker, all of it) first
-        return (not any(i.get_closest_marker("slow") for i in group),
-                not any(i.get_closest_marker("xdist_group") for i in group))
+    def rank(group) -> tuple[bool, bool]:  # a module of slow tests only first of all
+        slow = [bool(i.get_closest_marker("slow")) for i in group]
+        return not all(slow), not any(slow)
 
     ordered = sorted(modules.values(), key=rank)
     items[:] = [item for group in ordered

@@ -224,18 +224,20 @@ def angle_csv(path: Path, n: int) -> Path:
 
 @pytest.mark.slow  # millions of rows, or many grids: the whole suite's, not the fast tier's
 def test_peak_memory_does_not_grow_with_the_input(tmp_path):
-    # 0.2 M and 0.8 M rows through the stream and the .sto writer: the peak grows by the 0.6 M
-    # rows' compact columns (24 bytes a row, 14 MB) and little more, plus an allocator effect of
-    # up to ≈ 20 MB seen inside the whole suite with the other worker busy; a whole-grid replay
-    # grows by ≈ 2 kB a row (1.2 GB). The bound leaves room for that effect: it catches a grid
-    # held whole, not one more copy of the columns
+    # 0.5 M and 1.25 M rows through the stream and the .sto writer. Below ≈ 0.4 M rows the peak
+    # still climbs to its plateau (the reader's and the stream's buffers filling: 344 MB at 0.1 M
+    # rows, 498 at 0.4 M, 513 at 0.8 M, 545 at 2 M), so both sizes are past it; from there the
+    # peak grows by the 0.75 M rows' compact columns (24 bytes a row, 18 MB) and little more,
+    # plus an allocator effect of up to ≈ 20 MB seen inside the whole suite with the other
+    # worker busy; a whole-grid replay grows by ≈ 2 kB a row (1.5 GB). The bound leaves room for
+    # that effect: it catches a grid held whole, not one more copy of the columns
     # a kernel numba compiles inside a measured run costs ≈ 90 MB there, so the children get a
     # cache of their own (no other worker rewrites its index), filled by a small run first
     cache = tmp_path / "numba-cache"
     small = angle_csv(tmp_path / "warm.csv", 2_000)
     peak_rss_mb(["replay", str(small), "--sto", str(tmp_path / "warm.sto")], cache)
     peaks = {}
-    for n in (200_000, 800_000):
+    for n in (500_000, 1_250_000):
         src = angle_csv(tmp_path / f"a{n}.csv", n)
         out = tmp_path / f"o{n}.sto"
         peaks[n] = peak_rss_mb(["replay", str(src), "--sto", str(out)], cache)
@@ -243,8 +245,8 @@ def test_peak_memory_does_not_grow_with_the_input(tmp_path):
             rows = sum(1 for _ in fh) - 8
         assert n - 1 <= rows <= n  # the grid's last sample may round below the last time
         out.unlink()
-    columns_mb = 600_000 * 3 * 8 / 1e6
-    assert peaks[800_000] - peaks[200_000] < 2.0 * columns_mb + 20, peaks
+    columns_mb = 750_000 * 3 * 8 / 1e6
+    assert peaks[1_250_000] - peaks[500_000] < 2.0 * columns_mb + 20, peaks
 
 
 @pytest.mark.slow  # millions of rows, or many grids: the whole suite's, not the fast tier's

@@ -18,8 +18,7 @@ from pathlib import Path
 
 import pytest
 
-# one worker builds the wheel and its venv once (the module's tests share it: --dist loadgroup)
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wheel")]
+pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parent.parent
 PING = """
@@ -51,10 +50,9 @@ def _sources(dest: Path) -> Path:
     return dest
 
 
-@pytest.fixture(scope="module")
-def installed(tmp_path_factory) -> Path:
-    """The bin folder of a fresh venv with the wheel installed."""
-    tmp = tmp_path_factory.mktemp("wheel")
+def _installed(tmp: Path) -> Path:
+    """The bin folder of a fresh venv in `tmp` with the wheel installed."""
+    tmp.mkdir()
     src = _sources(tmp / "src")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w",
                     str(tmp / "dist"), f"{src}{os.sep}"], check=True, cwd=tmp)
@@ -78,7 +76,17 @@ def _outside(tmp_path: Path) -> dict:
     return env
 
 
-def test_estimate_from_outside_the_repository(installed, tmp_path):
+def test_the_installed_wheel_works_from_outside_the_repository(tmp_path):
+    """One test, so that one pytest-xdist worker builds and installs the wheel once (≈ 40 s)."""
+    installed = _installed(tmp_path / "wheel")
+    for check in (_estimate_from_outside_the_repository, _configs_by_name_and_copy,
+                  _sim_serve_answers_a_ping_from_outside):
+        outside = tmp_path / check.__name__.strip("_")
+        outside.mkdir()
+        check(installed, outside)
+
+
+def _estimate_from_outside_the_repository(installed: Path, tmp_path: Path) -> None:
     run = subprocess.run([installed / "myoarm", "estimate", "--env", "B", "--motion", "thesis",
                           "--rate", "200", "--out", "est.csv"], cwd=tmp_path,
                          env=_outside(tmp_path), capture_output=True, text=True, timeout=300)
@@ -92,7 +100,7 @@ def test_estimate_from_outside_the_repository(installed, tmp_path):
     assert str(installed.parent) in where.stdout and str(ROOT) not in where.stdout
 
 
-def test_configs_by_name_and_copy(installed, tmp_path):
+def _configs_by_name_and_copy(installed: Path, tmp_path: Path) -> None:
     env = _outside(tmp_path)
     listing = subprocess.run([installed / "myoarm", "configs"], cwd=tmp_path, env=env,
                              capture_output=True, text=True, timeout=60)
@@ -106,7 +114,7 @@ def test_configs_by_name_and_copy(installed, tmp_path):
         ROOT / "configs" / "hardware" / "xm430-pair.toml").read_text()
 
 
-def test_sim_serve_answers_a_ping_from_outside(installed, tmp_path):
+def _sim_serve_answers_a_ping_from_outside(installed: Path, tmp_path: Path) -> None:
     env = _outside(tmp_path)
     serve = subprocess.Popen([installed / "myoarm", "sim", "serve", "--noise", "0"], cwd=tmp_path,
                              env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
