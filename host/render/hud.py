@@ -13,6 +13,7 @@ values, so the scene beside it stays put from frame to frame; what would not fit
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from dataclasses import dataclass
 
@@ -67,6 +68,25 @@ in vec2 v_uv;
 out vec4 f_colour;
 void main() { f_colour = texture(u_text, v_uv); }
 """
+
+
+@contextlib.contextmanager
+def overlay_pass(ctx, scissor: tuple[int, int, int, int], size, flip_y: bool):
+    """A 2-D overlay's GL state (the HUD, the strip chart): blending on, no depth test, drawing
+    kept to `scissor` (x, y, w, h, OpenGL's bottom-up pixels); yields the pixel shaders'
+    (u_size, u_flip). Everything is put back on the way out."""
+    import moderngl
+
+    ctx.disable(moderngl.DEPTH_TEST)
+    ctx.enable(moderngl.BLEND)
+    ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+    ctx.scissor = scissor
+    try:
+        yield (float(size[0]), float(size[1])), (-1.0 if flip_y else 1.0)
+    finally:
+        ctx.scissor = None
+        ctx.disable(moderngl.BLEND)
+        ctx.enable(moderngl.DEPTH_TEST)
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,6 @@ pixel of a quad, transparent or not).
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 
 from myoarm.host.render.hud import (
@@ -25,6 +23,7 @@ from myoarm.host.render.hud import (
     bar_quads,
     column_width,
     layout,
+    overlay_pass,
     text_image,
 )
 from myoarm.host.render.text import _line_image
@@ -155,19 +154,6 @@ class Hud:
         self.tex_program["u_text"].value = 0
         self._quads_vao.render(moderngl.TRIANGLES, vertices=quads.shape[0])
 
-    @contextlib.contextmanager
     def _state(self, size, state: HudState, flip_y: bool):
-        """Blending on, no depth test, scissor to the HUD's column; yields (u_size, u_flip)."""
-        import moderngl
-
-        ctx = self.ctx
-        ctx.disable(moderngl.DEPTH_TEST)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-        ctx.scissor = (0, 0, column_width(state, size), size[1])  # its column only
-        try:
-            yield (float(size[0]), float(size[1])), (-1.0 if flip_y else 1.0)
-        finally:
-            ctx.scissor = None
-            ctx.disable(moderngl.BLEND)
-            ctx.enable(moderngl.DEPTH_TEST)
+        """The overlay pass, kept to the HUD's column; yields (u_size, u_flip)."""
+        return overlay_pass(self.ctx, (0, 0, column_width(state, size), size[1]), size, flip_y)

@@ -4,11 +4,15 @@ label texture."""
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 
-from myoarm.host.render.hud import COLOUR_FRAGMENT, PIXEL_VERTEX, TEX_FRAGMENT, TEX_VERTEX
+from myoarm.host.render.hud import (
+    COLOUR_FRAGMENT,
+    PIXEL_VERTEX,
+    TEX_FRAGMENT,
+    TEX_VERTEX,
+    overlay_pass,
+)
 from myoarm.host.render.strip_chart import ChartLayout, PlotState, chart_layout, labels_image
 
 _LINE_VERTEX = """
@@ -142,23 +146,12 @@ class StripChart:
             self.line_program["u_flip"].value = flip
             self._lines_vao.render(moderngl.TRIANGLES, vertices=chart.traces.shape[0])
 
-    @contextlib.contextmanager
     def _state(self, size, rect, flip_y: bool):
-        """Blending on, no depth test, scissor to `rect`; yields (u_size, u_flip)."""
-        import moderngl
-
-        ctx = self.ctx
-        ctx.disable(moderngl.DEPTH_TEST)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        """The overlay pass, kept to `rect` (x, y, w, h from the frame's top left; the scissor's
+        rows counted from the bottom unless the frame is drawn upside down, flip_y); yields
+        (u_size, u_flip)."""
         x, y, w, h = rect
-        ctx.scissor = (x, y if flip_y else size[1] - y - h, w, h)
-        try:
-            yield (float(size[0]), float(size[1])), (-1.0 if flip_y else 1.0)
-        finally:
-            ctx.scissor = None
-            ctx.disable(moderngl.BLEND)
-            ctx.enable(moderngl.DEPTH_TEST)
+        return overlay_pass(self.ctx, (x, y if flip_y else size[1] - y - h, w, h), size, flip_y)
 
 
 def _label_box(labels, rect, fs: int) -> tuple[int, int, int, int]:
