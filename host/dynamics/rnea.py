@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from myoarm.host.dynamics.chain import scatter_moving
 from myoarm.host.model.arm import Arm, Environment
 
 _CHUNK = 512  # samples per parallel work item in the batch kernel
@@ -139,11 +140,7 @@ def _rnea_range(
     thetadd = np.zeros(n_joints)
     tau = np.empty(n_joints)
     for k in range(start, stop):
-        for j in range(dof):
-            mj = moving[j]
-            theta[mj] = q[k, j]
-            thetad[mj] = qd[k, j]
-            thetadd[mj] = qdd[k, j]
+        scatter_moving(theta, thetad, thetadd, moving, q[k], qd[k], qdd[k])
         rnea_sample(
             lengths, coms, masses, inertias, gy, gz, payload, theta, thetad, thetadd, tau
         )

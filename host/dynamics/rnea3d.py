@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from myoarm.host.dynamics.chain import scatter_moving
 from myoarm.host.model.arm import Arm, Environment
 
 _CHUNK = 256
@@ -185,10 +186,7 @@ def _rnea3d_range(axes, offsets, tip, coms, inertias, masses, gravity, payload,
     tau = np.empty(nj)
     scratch = np.empty((nj + 1, 24))
     for k in range(start, stop):
-        for j in range(dof):
-            theta[moving[j]] = q[k, j]
-            thetad[moving[j]] = qd[k, j]
-            thetadd[moving[j]] = qdd[k, j]
+        scatter_moving(theta, thetad, thetadd, moving, q[k], qd[k], qdd[k])
         rnea3d_sample(axes, offsets, tip, coms, inertias, masses, gravity, payload,
                       theta, thetad, thetadd, tau, scratch)
         for j in range(dof):

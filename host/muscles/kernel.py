@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from myoarm.host.dynamics.chain import scatter_moving
 from myoarm.host.dynamics.rnea import rnea_sample
 from myoarm.host.muscles.activation import solve_activation
 from myoarm.host.muscles.curves import fiber_velocity, tendon_length
@@ -231,14 +232,6 @@ def activation_stage(n, mp, fv_model, dt, lm_before, out, flags, agonist, method
 
 
 @njit(cache=True)
-def _fill(theta_row, thetad_row, thetadd_row, moving, q, qd, qdd):
-    for j in range(moving.shape[0]):
-        theta_row[moving[j]] = q[j]
-        thetad_row[moving[j]] = qd[j]
-        thetadd_row[moving[j]] = qdd[j]
-
-
-@njit(cache=True)
 def geometry_range(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
                    mp, mjoint, fixed_angles, moving, t, q, qd, qdd, tau, out, flags, agonist,
                    method, fv_model, start, stop):
@@ -253,7 +246,7 @@ def geometry_range(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
     pullers = np.empty(n_muscles, dtype=np.int64)
     lm_before = np.empty(n_muscles)
     for n in range(start, stop):
-        _fill(theta, thetad, thetadd, moving, q[n], qd[n], qdd[n])
+        scatter_moving(theta, thetad, thetadd, moving, q[n], qd[n], qdd[n])
         dt = 0.0
         if n > 0:
             dt = t[n] - t[n - 1]
@@ -331,7 +324,7 @@ def stream_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
                   pullers, lm_scratch):
     """Both stages for one sample (row 0 of tau, out, flags, agonist); updates lm_before (the
     fiber lengths) and theta_before (the joint angles) for the next."""
-    _fill(theta, thetad, thetadd, moving, q, qd, qdd)
+    scatter_moving(theta, thetad, thetadd, moving, q, qd, qdd)
     rnea_sample(rp_lengths, rp_coms, rp_masses, rp_inertias, gy, gz, payload,
                 theta, thetad, thetadd, tau_full)
     geometry_stage(0, mp, mjoint, theta, tau_full, out, flags, agonist, method, fv_model,
