@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from myoarm.host.config import DEFAULT_MOTION, load_environment, load_motion
+from myoarm.host.config import DEFAULT_MOTION, load_arm, load_environment, load_motion
 from myoarm.host.dynamics.kinematics import joint_positions
 from myoarm.host.dynamics.motion import cosine_motion, sample_times
 from myoarm.host.muscles.estimator import estimate
@@ -273,16 +273,41 @@ def test_a_frame_is_gls_own_rgb_read_back(renderer, arm, thesis):
     np.testing.assert_array_equal(image, np.frombuffer(want, np.uint8).reshape(image.shape))
 
 
-def test_only_a_chains_inner_segments_go_without_caps():
-    from myoarm.host.render.geometry import segment_matrices
-    from myoarm.host.render.meshes import joined_segments
+def _meeting_ends(models: np.ndarray, tol: float = 1e-5) -> np.ndarray:
+    """(n,) bool: cylinders (unit mesh) both of whose unpadded ends (the end less its radius,
+    as geometry.segment_matrices pads) lie within `tol` m of another one's end."""
+    m = np.asarray(models, dtype=float).reshape(-1, 4, 4)
+    axis, centre = m[:, :3, 2], m[:, :3, 3]
+    length = np.linalg.norm(axis, axis=1)
+    radius = np.linalg.norm(m[:, :3, 0], axis=1)
+    unit = axis / np.where(length > 0, length, 1.0)[:, None]
+    half = np.maximum(0.5 * length - radius, 0.0)[:, None] * unit
+    ends = np.concatenate([centre - half, centre + half])
+    d = np.linalg.norm(ends[:, None] - ends[None], axis=-1)
+    same = np.arange(2 * len(m)) % len(m)
+    d[same[:, None] == same[None, :]] = np.inf
+    met = (d <= tol).any(axis=1)
+    return met[:len(m)] & met[len(m):]
 
-    r = 0.003
-    bent = np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.02, 0.005], [0.0, 0.03, 0.0]])
-    chain = segment_matrices(bent[:-1], bent[1:], r, pad=r)
-    apart = segment_matrices(bent[:-1] + [0.0, 0.0, 0.05], bent[1:] + [0.0, 0.0, 0.05], r,
-                             pad=r)
-    lone = segment_matrices(np.array([[0.0, 0.5, 0.5]]), np.array([[0.0, 0.52, 0.5]]), r, pad=r)
-    joined = joined_segments(np.concatenate([chain, apart, lone]).astype(np.float32))
-    # each chain's two ends keep their caps, its inner segment does not; a lone one keeps its
-    np.testing.assert_array_equal(joined, [False, True, False, False, True, False, False])
+
+@pytest.mark.parametrize("arm_name", ["miyabe1997", "servo-arm", "arm26", "koch-v1.1"])
+def test_only_a_tendons_inner_segments_go_without_caps(arm_name):
+    """The cylinders build_instances draws without caps (FrameInstances.tubes) are exactly the
+    segments of a tendon both of whose ends meet another segment's of that tendon, over a
+    motion: no bone, no tendon's end (a cap that shows) is among them — not even where another
+    muscle's tendon starts at the same point. (A tendon of no length, its belly as long as
+    the path, draws nothing either way.)"""
+    from myoarm.host.render.geometry import TENDON_SEGMENTS, bone_index
+
+    arm = load_arm(arm_name)
+    q = np.linspace(arm.lower, arm.upper, 7)[1:-1]
+    nm = len(arm.muscles)
+    inst = build_instances(arm, q, np.full(nm, np.nan), np.zeros(nm))
+    bones = bone_index(len(arm.links) - 1) + 1
+    assert inst.tubes.shape == (inst.cylinders.shape[1],) and not inst.tubes[:bones].any()
+    for frame in range(q.shape[0]):
+        chains = inst.cylinders[frame, bones:].reshape(-1, TENDON_SEGMENTS, 4, 4)
+        met = np.concatenate([_meeting_ends(chain) for chain in chains])
+        drawn = np.linalg.norm(chains[..., :3, 2], axis=-1).ravel() > 0
+        np.testing.assert_array_equal(inst.tubes[bones:][drawn], met[drawn])
+    assert inst.tubes.any()

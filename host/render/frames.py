@@ -7,7 +7,7 @@ motion or a recording by myoarm.host.animation; the renderer only draws them.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -147,8 +147,8 @@ def frame_instances(arm, frames: Frames):
             return np.where(s, (1 - STALE_MIX) * colour + STALE_MIX * grey, colour).astype(
                 np.float32)
 
-        inst = type(inst)(inst.cylinders, greyed(inst.cylinder_colour), inst.spheres,
-                          greyed(inst.sphere_colour), inst.bounds)
+        inst = replace(inst, cylinder_colour=greyed(inst.cylinder_colour),
+                       sphere_colour=greyed(inst.sphere_colour))
     return inst if ghost is None else _with_ghost(inst, ghost)
 
 
@@ -174,6 +174,8 @@ def _with_ghost(inst, ghost):
         spheres=np.concatenate([inst.spheres, behind(ghost.spheres)], axis=-3),
         sphere_colour=np.concatenate([inst.sphere_colour, fade(ghost.sphere_colour)], axis=-2),
         bounds=inst.bounds,
+        tubes=None if inst.tubes is None or ghost.tubes is None else np.concatenate(
+            [inst.tubes, ghost.tubes]),
     )
 
 
@@ -181,5 +183,5 @@ def _split(inst, nf: int):
     """The first nf frames of a batch and the rest, as two FrameInstances."""
     parts = [(a[:nf], a[nf:]) for a in (inst.cylinders, inst.cylinder_colour, inst.spheres,
                                         inst.sphere_colour)]
-    return (type(inst)(*(p[0] for p in parts), bounds=inst.bounds),
-            type(inst)(*(p[1] for p in parts), bounds=inst.bounds))
+    return (type(inst)(*(p[0] for p in parts), bounds=inst.bounds, tubes=inst.tubes),
+            type(inst)(*(p[1] for p in parts), bounds=inst.bounds, tubes=inst.tubes))

@@ -82,7 +82,9 @@ class FrameInstances:
 
     cylinders/spheres: model matrices (…, n, 4, 4) float32, row-major numpy (transpose before
     handing them to GL); *_colour: (…, n, 4) float32 RGBA. bounds: (2, 3) world box that the
-    default camera keeps in view (the arm's whole motion range).
+    default camera keeps in view (the arm's whole motion range). tubes: (n,) bool, the same in
+    every frame, or None (none): the cylinders that are a chain's inner segments (a tendon's),
+    both ends inside a neighbour's padding, drawn without their caps.
     """
 
     cylinders: np.ndarray
@@ -90,6 +92,7 @@ class FrameInstances:
     spheres: np.ndarray
     sphere_colour: np.ndarray
     bounds: np.ndarray
+    tubes: np.ndarray | None = None
 
     @property
     def frames(self) -> int:
@@ -102,7 +105,7 @@ class FrameInstances:
                 raise IndexError(f"frame {n}: a single frame has only frame 0")
             return self
         return FrameInstances(self.cylinders[n], self.cylinder_colour[n], self.spheres[n],
-                              self.sphere_colour[n], self.bounds)
+                              self.sphere_colour[n], self.bounds, self.tubes)
 
 
 def drawn_planar(arm: Arm) -> bool:
@@ -295,6 +298,10 @@ def build_instances(arm: Arm, q, fiber_length, activation,
     colour = belly_colours(np.asarray(act, dtype=float), marks)
 
     cylinders = np.concatenate([bones, tendons], axis=1)
+    # each tendon's chain of TENDON_SEGMENTS: all but its first and last are inner segments
+    inner = np.ones(TENDON_SEGMENTS, dtype=bool)
+    inner[[0, -1]] = False
+    tubes = np.concatenate([np.zeros(bones.shape[1], dtype=bool), np.tile(inner, 2 * nm)])
     cyl_colour = np.concatenate([
         np.broadcast_to(BONE_COLOUR, bones.shape[:2] + (4,)),
         np.broadcast_to(TENDON_COLOUR, tendons.shape[:2] + (4,)),
@@ -306,7 +313,7 @@ def build_instances(arm: Arm, q, fiber_length, activation,
     if single:
         out = [a[0] for a in out]
     box = motion_bounds(arm) if bounds is None else np.asarray(bounds, dtype=float)
-    return FrameInstances(*out, bounds=box)
+    return FrameInstances(*out, bounds=box, tubes=tubes)
 
 
 def belly_index(arm: Arm, muscle: int) -> int:

@@ -117,25 +117,3 @@ def sphere_levels(radius_px: np.ndarray) -> np.ndarray:
     gaps = np.array([sagitta(f) for f in SPHERE_LEVELS])
     fits = np.asarray(radius_px, dtype=float)[:, None] * gaps[None, :] <= SILHOUETTE_PX
     return np.where(fits.any(axis=1), fits.argmax(axis=1), len(SPHERE_LEVELS) - 1)
-
-
-def joined_segments(models: np.ndarray, tol: float = 1e-5) -> np.ndarray:
-    """(n,) bool: the cylinders (unit mesh, model matrices (n, 4, 4)) both of whose ends meet
-    another one's end — a chain's inner segments (a tendon's), padded by their radius past
-    the joint (geometry.segment_matrices): their caps lie inside the neighbours and need not
-    be drawn. The ends compared are the unpadded ones, within `tol` m."""
-    m = np.asarray(models, dtype=float).reshape(-1, 4, 4)
-    if m.shape[0] < 2:
-        return np.zeros(m.shape[0], dtype=bool)
-    axis, centre = m[:, :3, 2], m[:, :3, 3]
-    length = np.linalg.norm(axis, axis=1)
-    radius = np.linalg.norm(m[:, :3, 0], axis=1)
-    unit = axis / np.where(length > 0, length, 1.0)[:, None]
-    half = np.maximum(0.5 * length - radius, 0.0)[:, None] * unit
-    ends = np.concatenate([centre - half, centre + half])  # (2n, 3): starts, then ends
-    d = np.linalg.norm(ends[:, None] - ends[None], axis=-1)
-    n = m.shape[0]
-    same = np.arange(2 * n) % n
-    d[same[:, None] == same[None, :]] = np.inf  # a segment's own ends
-    met = (d <= tol).any(axis=1)
-    return met[:n] & met[n:] & (length > 0)

@@ -20,7 +20,6 @@ from myoarm.host.render.meshes import (
     SPHERE_LEVELS,
     cylinder_mesh,
     geodesic_mesh,
-    joined_segments,
     sphere_levels,
 )
 
@@ -333,8 +332,7 @@ class Scene:
         self.ctx.front_face = "cw" if flip_y else "ccw"
         # a cylinder's radius is the length of its model matrix's first column
         thin = np.linalg.norm(instances.cylinders[:, :3, 0], axis=-1) < THIN_RADIUS
-        tube = np.zeros_like(thin)
-        tube[thin] = joined_segments(instances.cylinders[thin])
+        tube = np.zeros_like(thin) if instances.tubes is None else thin & instances.tubes
         capped = thin & ~tube
         level = self.sphere_levels(instances.spheres)
         for kind, models, colours in (
