@@ -253,7 +253,7 @@ def test_a_sphere_fills_its_true_outline_at_every_level(radius_px):
     assert abs(lit - np.pi * radius_px ** 2) <= 2 * np.pi * radius_px * 1.0 + 4
 
 
-@pytest.mark.parametrize("size", [(1, 1), (3, 2), (7, 5), (320, 240)])
+@pytest.mark.parametrize("size", [(1, 1), (3, 2), (7, 5), (320, 240), (1280, 720)])
 def test_the_rgb_of_an_rgba_read_back_drops_alpha_only(size):
     from myoarm.host.render.offscreen import rgb_of
 

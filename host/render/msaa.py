@@ -14,6 +14,8 @@ through.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from myoarm.host.render.geometry import FrameInstances
@@ -55,17 +57,20 @@ void main() {
 """
 
 
-def primitive_boxes(instances: FrameInstances) -> np.ndarray:
-    """World boxes (n, 2, 3) holding every cylinder (unit mesh: radius 1, z ±0.5) and sphere
-    (unit) of `instances`: per axis a cylinder reaches half its axis column plus its caps'
-    radius across, a spheroid the length of its matrix row."""
+# the eight corners of a box about its centre, as ± its half sizes along x, y, z
+_CORNER_SIGNS = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0],
+                                     indexing="ij")).reshape(3, -1).T
+
+
+def primitive_boxes(instances: FrameInstances) -> tuple[np.ndarray, np.ndarray]:
+    """World boxes holding every cylinder (unit mesh: radius 1, z ±0.5) and sphere (unit) of
+    `instances`, as (centres (n, 3), half sizes (n, 3)): per axis a cylinder reaches half its
+    axis column plus its caps' radius across, a spheroid the length of its matrix row."""
     cyl = np.asarray(instances.cylinders, dtype=float).reshape(-1, 4, 4)
     sph = np.asarray(instances.spheres, dtype=float).reshape(-1, 4, 4)
-    half_c = 0.5 * np.abs(cyl[:, :3, 2]) + np.hypot(cyl[:, :3, 0], cyl[:, :3, 1])
-    half_s = np.linalg.norm(sph[:, :3, :3], axis=-1)
-    centre = np.concatenate([cyl[:, :3, 3], sph[:, :3, 3]])
-    half = np.concatenate([half_c, half_s])
-    return np.stack([centre - half, centre + half], axis=1)
+    half_c = 0.5 * np.abs(cyl[:, :3, 2]) + np.sqrt(cyl[:, :3, 0] ** 2 + cyl[:, :3, 1] ** 2)
+    half_s = np.sqrt((sph[:, :3, :3] ** 2).sum(axis=-1))
+    return (np.concatenate([cyl[:, :3, 3], sph[:, :3, 3]]), np.concatenate([half_c, half_s]))
 
 
 def screen_box(instances: FrameInstances, view_proj: np.ndarray,
@@ -74,20 +79,22 @@ def screen_box(instances: FrameInstances, view_proj: np.ndarray,
     under `view_proj` (rows as in GL: whatever y the matrix gives), widened by MARGIN_PX and
     clipped to the viewport; None if nothing is in view; the whole viewport if a box reaches
     behind the camera."""
-    boxes = primitive_boxes(instances)
-    if not boxes.shape[0]:
+    centre, half = primitive_boxes(instances)
+    if not centre.shape[0]:
         return None
     w, h = size
-    corner = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
-    pts = np.where(corner[None] == 0, boxes[:, None, 0], boxes[:, None, 1]).reshape(-1, 3)
-    clip = pts @ view_proj[:, :3].T + view_proj[:, 3]
-    if (clip[:, 3] <= 1e-9).any():
+    # clip coordinates (x, y, w) of every box's corners: the centre's, ± each half size's
+    m = view_proj[[0, 1, 3]]
+    clip = (centre @ m[:, :3].T + m[:, 3])[:, None] + \
+        (_CORNER_SIGNS[None] * half[:, None]) @ m[:, :3].T  # (n, 8, 3)
+    if clip[..., 2].min() <= 1e-9:
         return (0, 0, w, h)
-    ndc = clip[:, :2] / clip[:, 3:4]
-    px = (ndc + 1.0) * 0.5 * np.array([w, h])
-    x0, y0 = np.floor(px.min(axis=0)).astype(int) - MARGIN_PX
-    x1, y1 = np.ceil(px.max(axis=0)).astype(int) + MARGIN_PX
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    nx, ny = clip[..., 0] / clip[..., 2], clip[..., 1] / clip[..., 2]
+    lx, ly, hx, hy = float(nx.min()), float(ny.min()), float(nx.max()), float(ny.max())
+    x0 = max(math.floor((lx + 1.0) * 0.5 * w) - MARGIN_PX, 0)
+    y0 = max(math.floor((ly + 1.0) * 0.5 * h) - MARGIN_PX, 0)
+    x1 = min(math.ceil((hx + 1.0) * 0.5 * w) + MARGIN_PX, w)
+    y1 = min(math.ceil((hy + 1.0) * 0.5 * h) + MARGIN_PX, h)
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 

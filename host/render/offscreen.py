@@ -43,15 +43,40 @@ def create_context():
         ) from exc
 
 
+_HELPER = None  # one worker thread: the first half of rgb_of's copy (numpy lets go of the GIL)
+SPLIT_PIXELS = 1 << 16  # smaller images are copied in one go
+
+
+def _helper():
+    global _HELPER
+    if _HELPER is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _HELPER = ThreadPoolExecutor(1, thread_name_prefix="myoarm-rgb")
+    return _HELPER
+
+
 def rgb_of(rgba, width: int, height: int) -> np.ndarray:
     """(H, W, 3) uint8, read-only, new memory: the RGB of `rgba` (W·H·4 bytes). Each pixel's
     4 bytes are written as one uint32 at a 3-byte step, in order, so the next pixel's red
     overwrites its alpha (the last one's lands in a spare byte): 0.4 ms at 1280×720, where
-    numpy's copy of [..., :3] takes 5.5 ms and PIL's RGBX decoder 0.7."""
+    numpy's copy of [..., :3] takes 5.5 ms and PIL's RGBX decoder 0.7. A large image's two
+    halves are copied at once, the first by a helper thread (the frame's other core is free
+    by then); the pixel after the first half, whose red that half's last alpha may overwrite,
+    is written again."""
     n = width * height
     out = np.empty(3 * n + 1, dtype=np.uint8)
     steps = np.ndarray((n,), dtype=np.uint32, buffer=out, strides=(3,))
-    steps[:] = np.frombuffer(rgba, dtype=np.uint32, count=n)
+    src = np.frombuffer(rgba, dtype=np.uint32, count=n)
+    if n < SPLIT_PIXELS:
+        steps[:] = src
+    else:
+        half = n // 2
+        first = _helper().submit(steps[:half].__setitem__, slice(None), src[:half])
+        steps[half:] = src[half:]
+        first.result()
+        out[3 * half:3 * half + 3] = np.frombuffer(rgba, dtype=np.uint8, count=3,
+                                                   offset=4 * half)
     rgb = out[:-1].reshape(height, width, 3)
     rgb.setflags(write=False)
     return rgb

@@ -55,6 +55,23 @@ _FRAGMENT = """
 #version 330
 uniform vec3 u_light;
 uniform float u_ambient;
+in vec3 v_normal;
+in vec4 v_colour;
+out vec4 f_colour;
+void main() {
+    float diffuse = max(dot(normalize(v_normal), u_light), 0.0);
+    vec3 rgb = v_colour.rgb * (u_ambient + (1.0 - u_ambient) * diffuse);
+    f_colour = vec4(rgb, 1.0);
+}
+"""
+
+# the same, with a belly's mark (geometry.MARK_*) in alpha: 0.75 diagonal hatch, 0.5
+# cross-hatch; only the marked bellies are drawn with it (llvmpipe computes both branches
+# for every fragment)
+_HATCH_FRAGMENT = """
+#version 330
+uniform vec3 u_light;
+uniform float u_ambient;
 // the hatches in the scene's own pixels, row 0 at its top whether the frame is drawn upside down
 // (offscreen) or not (a window): (x of its left edge, y of its top edge, +1 or -1 per row)
 uniform vec3 u_origin;
@@ -64,7 +81,6 @@ out vec4 f_colour;
 void main() {
     float diffuse = max(dot(normalize(v_normal), u_light), 0.0);
     vec3 rgb = v_colour.rgb * (u_ambient + (1.0 - u_ambient) * diffuse);
-    // a belly's mark (geometry.MARK_*) in alpha: 0.75 diagonal hatch, 0.5 cross-hatch
     vec2 p = vec2(gl_FragCoord.x - u_origin.x, u_origin.z * (gl_FragCoord.y - u_origin.y));
     float up = mod(p.x + p.y, 8.0);
     float down = mod(p.x - p.y + 1024.0, 8.0);
@@ -73,6 +89,7 @@ void main() {
     f_colour = vec4(rgb, 1.0);
 }
 """
+UNMARKED = 0.875  # a colour's alpha at or above this: no mark (geometry.MARK_NONE is 1)
 
 _LINE_VERTEX = """
 #version 330
@@ -167,15 +184,13 @@ class Camera:
         row = (1.0 - ndc[..., 1]) * 0.5 * height
         return np.stack([col, row], axis=-1)
 
-    def light(self) -> np.ndarray:
-        """Light direction (towards the light): from the camera, a little above and left."""
-        d = self.eye - np.asarray(self.target)
-        d /= np.linalg.norm(d)
-        side = np.cross(d, (0.0, 0.0, 1.0))
-        n = np.linalg.norm(side)
-        side = side / n if n > 0 else np.zeros(3)
-        w = d + 0.35 * np.array([0.0, 0.0, 1.0]) - 0.25 * side
-        return w / np.linalg.norm(w)
+    def light(self) -> tuple[float, float, float]:
+        """Light direction (towards the light): from the camera, a little above and left
+        (cached as view_proj is)."""
+        try:
+            return _light(self)
+        except TypeError:  # a target given as an array
+            return _light.__wrapped__(self)
 
 
 @functools.lru_cache(maxsize=8)
@@ -183,6 +198,17 @@ def _view_proj(cam: Camera, aspect: float) -> np.ndarray:
     m = perspective(cam.fov_y, aspect, 0.02 * cam.distance, 10.0 * cam.distance) @ cam.view()
     m.setflags(write=False)
     return m
+
+
+@functools.lru_cache(maxsize=8)
+def _light(cam: Camera) -> tuple[float, float, float]:
+    d = cam.eye - np.asarray(cam.target)
+    d /= np.linalg.norm(d)
+    side = np.cross(d, (0.0, 0.0, 1.0))
+    n = np.linalg.norm(side)
+    side = side / n if n > 0 else np.zeros(3)
+    w = d + 0.35 * np.array([0.0, 0.0, 1.0]) - 0.25 * side
+    return tuple(float(x) for x in w / np.linalg.norm(w))
 
 
 def _gl_matrix(m: np.ndarray) -> bytes:
@@ -196,6 +222,7 @@ class Scene:
     def __init__(self, ctx, grid_half_extent: float = 0.5):
         self.ctx = ctx
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self.hatch_program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_HATCH_FRAGMENT)
         self.line_program = ctx.program(vertex_shader=_LINE_VERTEX, fragment_shader=_LINE_FRAGMENT)
         self._kinds = {}
         thin_mesh, thin_index = cylinder_mesh(THIN_SEGMENTS)
@@ -207,12 +234,13 @@ class Scene:
                                     *((("spheres", f), geodesic_mesh(f)) for f in SPHERE_LEVELS)):
             vbo = ctx.buffer(mesh.tobytes())
             ibo = ctx.buffer(index.tobytes())
-            inst = ctx.buffer(reserve=64 * 80)
-            vao = ctx.vertex_array(self.program, [
-                (vbo, "3f 3f", "in_pos", "in_normal"),
-                (inst, "16f 4f/i", "in_model", "in_colour"),
-            ], index_buffer=ibo, index_element_size=4)
-            self._kinds[kind] = (vao, inst)
+            for program, name in ((self.program, kind), (self.hatch_program, ("marked", kind))):
+                inst = ctx.buffer(reserve=64 * 80)
+                vao = ctx.vertex_array(program, [
+                    (vbo, "3f 3f", "in_pos", "in_normal"),
+                    (inst, "16f 4f/i", "in_model", "in_colour"),
+                ], index_buffer=ibo, index_element_size=4)
+                self._kinds[name] = (vao, inst)
         grid = grid_lines(grid_half_extent)
         self._grid_vbo = ctx.buffer(grid.tobytes())
         self._grid = ctx.vertex_array(self.line_program, [(self._grid_vbo, "3f", "in_pos")])
@@ -305,11 +333,13 @@ class Scene:
         self.ctx.viewport = viewport
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)
-        self.program["u_view_proj"].write(vp)
-        self.program["u_light"].value = tuple(float(x) for x in cam.light())
-        self.program["u_ambient"].value = AMBIENT
-        self.program["u_origin"].value = (float(origin[0]), float(origin[1]),
-                                          1.0 if flip_y else -1.0)
+        light = cam.light()
+        for program in (self.program, self.hatch_program):
+            program["u_view_proj"].write(vp)
+            program["u_light"].value = light
+            program["u_ambient"].value = AMBIENT
+        self.hatch_program["u_origin"].value = (float(origin[0]), float(origin[1]),
+                                                1.0 if flip_y else -1.0)
         self.line_program["u_view_proj"].write(vp)
         self.line_program["u_colour"].value = GRID_COLOUR
         return vp
@@ -335,13 +365,15 @@ class Scene:
         tube = np.zeros_like(thin) if instances.tubes is None else thin & instances.tubes
         capped = thin & ~tube
         level = self.sphere_levels(instances.spheres)
-        for kind, models, colours in (
-            ("cylinders", instances.cylinders[~thin], instances.cylinder_colour[~thin]),
-            ("thin cylinders", instances.cylinders[capped], instances.cylinder_colour[capped]),
-            ("thin tubes", instances.cylinders[tube], instances.cylinder_colour[tube]),
-            *((("spheres", f), instances.spheres[level == k], instances.sphere_colour[level == k])
-              for k, f in enumerate(SPHERE_LEVELS)),
-        ):
+        kinds = [("cylinders", ~thin), ("thin cylinders", capped), ("thin tubes", tube)]
+        kinds = [(kind, instances.cylinders[pick], instances.cylinder_colour[pick])
+                 for kind, pick in kinds]
+        marked = instances.sphere_colour[:, 3] < UNMARKED
+        for k, f in enumerate(SPHERE_LEVELS):
+            for kind, pick in ((("spheres", f), (level == k) & ~marked),
+                               (("marked", ("spheres", f)), (level == k) & marked)):
+                kinds.append((kind, instances.spheres[pick], instances.sphere_colour[pick]))
+        for kind, models, colours in kinds:
             n = self._upload(kind, models, colours)
             if n:
                 self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
