@@ -25,19 +25,10 @@ QUANTUM = 64  # px: the arm's target grows in these steps, so a few sizes serve 
 MARGIN_PX = 2  # px round the box: sample positions and rounding
 MAX_TARGETS = 12  # arm targets kept (one per size met)
 
-_PASTE_VERTEX = """
+_QUAD_VERTEX = """
 #version 330
 in vec2 in_pos;
-out vec2 v_uv;
-void main() { gl_Position = vec4(in_pos, 0.0, 1.0); v_uv = 0.5 * (in_pos + 1.0); }
-"""
-
-_PASTE_FRAGMENT = """
-#version 330
-uniform sampler2D u_image;
-in vec2 v_uv;
-out vec4 f_colour;
-void main() { f_colour = texture(u_image, v_uv); }
+void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
 """
 
 # the arm's samples averaged where they are drawn over the frame: the resolve and the blend in
@@ -132,11 +123,9 @@ class MultisampledScene:
         self.ctx, self.scene, self.samples = ctx, scene, samples
         self._base = None  # (key, fbo, renderbuffer): the ground of one camera and layout
         self._targets: dict[tuple[int, int], _Target] = {}
-        self.program = ctx.program(vertex_shader=_PASTE_VERTEX, fragment_shader=_PASTE_FRAGMENT)
-        self.resolve = ctx.program(vertex_shader=_PASTE_VERTEX, fragment_shader=_RESOLVE_FRAGMENT)
+        self.resolve = ctx.program(vertex_shader=_QUAD_VERTEX, fragment_shader=_RESOLVE_FRAGMENT)
         corners = np.array([-1, -1, 1, -1, 1, 1, -1, -1, 1, 1, -1, 1], dtype=np.float32)
         self._vbo = ctx.buffer(corners.tobytes())
-        self._vao = ctx.vertex_array(self.program, [(self._vbo, "2f", "in_pos")])
         self._resolve_vao = ctx.vertex_array(self.resolve, [(self._vbo, "2f", "in_pos")])
 
     def draw(self, image, viewport: tuple[int, int, int, int], instances: FrameInstances,
