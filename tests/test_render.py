@@ -17,14 +17,16 @@ from myoarm.host.muscles.shape import belly_radii
 from myoarm.host.render import geometry
 from myoarm.host.render.geometry import BONE_COLOUR, NO_STATE_COLOUR, build_instances
 from myoarm.host.render.meshes import (
+    CYLINDER_LEVELS,
     SILHOUETTE_PX,
     SPHERE_LEVELS,
+    cylinder_levels,
     geodesic_mesh,
     sagitta,
     sphere_levels,
 )
 from myoarm.host.render.offscreen import OffscreenRenderer, RenderError
-from myoarm.host.render.scene import BACKGROUND, THIN_RADIUS, Camera
+from myoarm.host.render.scene import BACKGROUND, Camera
 
 W, H = 320, 240
 
@@ -172,23 +174,58 @@ def test_missing_gl_backend_is_one_clear_line(monkeypatch):
     assert "\n" not in message and "MYOARM_GL" in message and "no-such-backend" in message
 
 
-@pytest.mark.parametrize("radius", [0.5 * THIN_RADIUS, 2.0 * THIN_RADIUS])
-def test_thin_and_thick_cylinders_are_both_drawn(renderer, radius):
-    """A cylinder thinner than THIN_RADIUS (a tendon) goes through the low-poly mesh; close up,
-    either fills the middle of the image in its own colour."""
+@pytest.mark.parametrize("radius_px", [2.0, 14.0, 60.0])
+def test_a_cylinder_fills_its_true_outline_at_every_level(radius_px):
+    """A cylinder across the view, rendered 4× multisampled with the sides its on-screen
+    radius asks for (a tendon's few, a bone's more, a close-up's most), fills the band of its
+    true width in its own colour: every pixel more than a pixel inside is lit, every pixel more
+    than a pixel outside is background, whatever its turn about its own axis."""
     from myoarm.host.render.geometry import FrameInstances, segment_matrices
 
+    size = 8 * int(radius_px) + 16
+    # a narrow view, so that perspective does not widen the polygon's near faces past it
+    camera = Camera(target=(0.0, 0.0, 5.0), distance=10.0, elevation=0.0,
+                    fov_y=np.radians(2.0))
+    # the outline's tangent from the eye: r / √(d² − r²) · (size / 2) / tan(fov / 2) px
+    k = radius_px / (0.5 * size / np.tan(0.5 * camera.fov_y))
+    r = camera.distance * k / np.sqrt(1.0 + k * k)
     colour = np.array([[0.2, 0.8, 0.3, 1.0]], dtype=np.float32)
-    model = segment_matrices(np.array([[0.0, -0.05, 0.0]]), np.array([[0.0, 0.05, 0.0]]),
-                             radius).astype(np.float32)
-    inst = FrameInstances(model, colour, np.zeros((0, 4, 4), np.float32),
-                          np.zeros((0, 4), np.float32), np.array([[-0.1] * 3, [0.1] * 3]))
-    camera = Camera(target=(0.0, 0.0, 0.0), distance=12 * radius, elevation=0.0)
-    image = renderer.frame(inst, camera)
-    rgb = pixel(image, (W / 2, H / 2)) / 255.0
-    k = rgb[1] / colour[0, 1]
-    assert 0.3 < k <= 1.01, rgb
-    np.testing.assert_allclose(rgb, k * colour[0, :3], atol=0.06)
+    bg = np.asarray(BACKGROUND) * 255
+    rows = np.arange(size) + 0.5
+    sides = CYLINDER_LEVELS[cylinder_levels(np.array([radius_px]))[0]]
+    for turn in (0.0, np.pi / sides):  # a vertex at the outline, then a face's middle
+        model = segment_matrices(np.array([[0.0, -5.0, 5.0]]), np.array([[0.0, 5.0, 5.0]]),
+                                 r).astype(float)[0]
+        c, s = np.cos(turn), np.sin(turn)
+        model[:3, :2] = model[:3, :2] @ np.array([[c, -s], [s, c]])  # about the axis
+        inst = FrameInstances(model.astype(np.float32)[None], colour,
+                              np.zeros((0, 4, 4), np.float32), np.zeros((0, 4), np.float32),
+                              np.array([[-r, -5.0, 5 - r], [r, 5.0, 5 + r]]))
+        with OffscreenRenderer(size, size, samples=4) as renderer:
+            image = renderer.frame(inst, camera).astype(float)
+            renderer.scene.set_view(camera, (0, 0, size, size))
+            level = renderer.scene.cylinder_levels(model[None])[0]
+        assert CYLINDER_LEVELS[level] == sides
+        column = image[:, size // 2]  # across the cylinder, at its middle
+        off = np.abs(column - bg).max(axis=-1)
+        dist = np.abs(rows - 0.5 * size)
+        assert (off[dist > radius_px + 1.0] <= 1).all(), (radius_px, turn)
+        assert (off[dist < radius_px - 1.0] > 20).all(), (radius_px, turn)
+        lit = column[dist < radius_px - 1.0] / 255.0
+        k = lit[:, 1] / colour[0, 1]
+        np.testing.assert_allclose(lit, k[:, None] * colour[0, :3], atol=0.06)
+
+
+def test_the_cylinder_level_is_the_fewest_sides_within_the_outline_tolerance():
+    gaps = 1.0 - np.cos(np.pi / np.array(CYLINDER_LEVELS, dtype=float))
+    radius = np.array([1.0, 2.0, 8.0, 14.0, 27.0, 60.0, 1e4])
+    level = cylinder_levels(radius)
+    assert (np.diff(level) >= 0).all() and level[-1] == len(CYLINDER_LEVELS) - 1
+    for r, k in zip(radius[:-1], level[:-1], strict=True):
+        assert r * gaps[k] <= SILHOUETTE_PX
+        assert k == 0 or r * gaps[k - 1] > SILHOUETTE_PX
+    assert CYLINDER_LEVELS[level[1]] == 8  # a tendon, 4 px across at 1280×720
+    assert CYLINDER_LEVELS[level[4]] == 24  # a bone
 
 
 @pytest.mark.parametrize("freq", SPHERE_LEVELS)

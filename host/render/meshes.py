@@ -1,11 +1,12 @@
 """The scene's unit meshes, indexed (each vertex shaded once however many triangles share it:
-llvmpipe shades vertices on the CPU), counter-clockwise seen from outside: the cylinder and the
-geodesic spheres of every level of detail, and the level a sphere of a given size on screen
-needs.
+llvmpipe shades vertices on the CPU), counter-clockwise seen from outside: the cylinders and the
+geodesic spheres of every level of detail, and the level a cylinder or sphere of a given size on
+screen needs.
 
-On llvmpipe a multisampled triangle costs its set-up and rasterisation whatever its size, and
-a belly or joint is 20–40 px across at 1280×720, a few px in a thumbnail: each sphere is drawn
-with the coarsest geodesic mesh whose outline stays within SILHOUETTE_PX of the true one. The
+On llvmpipe a multisampled triangle costs its set-up and rasterisation whatever its size (a
+cylinder's sides are long slivers), and a belly or joint is 20–40 px across at 1280×720, a bone
+15, a tendon 4, a few px in a thumbnail: each is drawn with the coarsest mesh whose outline stays
+within SILHOUETTE_PX of the true one. The
 geodesic sphere (an icosahedron's faces cut into freq² triangles, pushed onto the sphere) has
 nearly even triangles: the 320 of frequency 4 have the same longest edge (18.7°) as a 16 × 24
 latitude–longitude sphere's 720.
@@ -21,11 +22,13 @@ SPHERE_LEVELS = (2, 3, 4, 5, 6)  # geodesic frequencies: 80, 180, 320, 500, 720 
 # px: the largest gap between a level's outline and the true one (the chord's sagitta over its
 # longest edge); the 16 × 24 sphere drawn before had 0.23 px at a joint 34 px across
 SILHOUETTE_PX = 0.25
+CYLINDER_LEVELS = (8, 12, 16, 24, 32, 48)  # sides of a cylinder: its outline's polygon
 
 
 def cylinder_mesh(segments: int = 24) -> tuple[np.ndarray, np.ndarray]:
     """Unit cylinder (radius 1, z from -0.5 to 0.5) with caps: (vertices (n, 6)
-    position+normal rows, triangle indices (k,) uint32)."""
+    position+normal rows, triangle indices (k,) uint32: the side's 6 · segments first, then
+    the caps')."""
     a = np.linspace(0.0, 2.0 * np.pi, segments + 1)
     c, s = np.cos(a), np.sin(a)
     zero, one = np.zeros_like(a), np.ones_like(a)
@@ -109,6 +112,15 @@ def sagitta(freq: int) -> float:
     p = verts[:, :3].astype(float)
     cos = np.clip((p[edges[:, 0]] * p[edges[:, 1]]).sum(axis=1), -1.0, 1.0)
     return float(1.0 - np.cos(0.5 * np.arccos(cos.min())))
+
+
+def cylinder_levels(radius_px: np.ndarray) -> np.ndarray:
+    """Index into CYLINDER_LEVELS of each cylinder whose radius is `radius_px` (n,) px on
+    screen: the fewest sides whose polygon, r·(1 − cos(π / sides)) inside the circle at most,
+    stays within SILHOUETTE_PX; the most if none does."""
+    gaps = 1.0 - np.cos(np.pi / np.array(CYLINDER_LEVELS, dtype=float))
+    fits = np.asarray(radius_px, dtype=float)[:, None] * gaps[None, :] <= SILHOUETTE_PX
+    return np.where(fits.any(axis=1), fits.argmax(axis=1), len(CYLINDER_LEVELS) - 1)
 
 
 def sphere_levels(radius_px: np.ndarray) -> np.ndarray:

@@ -1,11 +1,12 @@
 """The arm scene in moderngl: instanced drawing of the unit meshes (host.render.meshes),
 lighting, ground grid, camera.
 
-One draw call per primitive kind (cylinders, thin cylinders — the tendons, with fewer sides —,
-spheres — one per level of detail met —, grid lines); per instance a mat4 model matrix and an
-RGBA colour in a "16f 4f/i" buffer. Numpy matrices are row-major, GL reads column-major:
-instance matrices are transposed before packing. Lighting: Lambert with a light near the camera
-plus ambient. The same code draws into any framebuffer (offscreen or a window).
+One draw call per primitive kind and level of detail met (cylinders — with their caps, or
+without: a tendon's inner segments —, spheres; host.render.meshes), and the grid lines; per
+instance a mat4 model matrix and an RGBA colour in a "16f 4f/i" buffer. Numpy matrices are
+row-major, GL reads column-major: instance matrices are transposed before packing. Lighting:
+Lambert with a light near the camera plus ambient. The same code draws into any framebuffer
+(offscreen or a window).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ import numpy as np
 
 from myoarm.host.render.geometry import FrameInstances
 from myoarm.host.render.meshes import (
+    CYLINDER_LEVELS,
     SPHERE_LEVELS,
+    cylinder_levels,
     cylinder_mesh,
     geodesic_mesh,
     sphere_levels,
@@ -27,8 +30,6 @@ BACKGROUND = (0.13, 0.14, 0.17)
 GRID_COLOUR = (0.38, 0.40, 0.45)
 GRID_SPACING = 0.05  # m
 AMBIENT = 0.35
-THIN_RADIUS = 0.01  # m: cylinders thinner than this (tendons) are drawn with THIN_SEGMENTS sides
-THIN_SEGMENTS = 8  # a tendon is a few pixels wide: more sides only cost llvmpipe vertex work
 
 _VERTEX = """
 #version 330
@@ -225,13 +226,13 @@ class Scene:
         self.hatch_program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_HATCH_FRAGMENT)
         self.line_program = ctx.program(vertex_shader=_LINE_VERTEX, fragment_shader=_LINE_FRAGMENT)
         self._kinds = {}
-        thin_mesh, thin_index = cylinder_mesh(THIN_SEGMENTS)
-        for kind, (mesh, index) in (("cylinders", cylinder_mesh()),
-                                    ("thin cylinders", (thin_mesh, thin_index)),
-                                    # a chain's inner segments: the side only (its first
-                                    # 6 · THIN_SEGMENTS indices), the caps hidden inside
-                                    ("thin tubes", (thin_mesh, thin_index[:6 * THIN_SEGMENTS])),
-                                    *((("spheres", f), geodesic_mesh(f)) for f in SPHERE_LEVELS)):
+        meshes = []
+        for n in CYLINDER_LEVELS:
+            mesh, index = cylinder_mesh(n)
+            # a chain's inner segments: the side only, the caps hidden inside the neighbours
+            meshes += [(("cylinders", n), (mesh, index)), (("tubes", n), (mesh, index[:6 * n]))]
+        meshes += [(("spheres", f), geodesic_mesh(f)) for f in SPHERE_LEVELS]
+        for kind, (mesh, index) in meshes:
             vbo = ctx.buffer(mesh.tobytes())
             ibo = ctx.buffer(index.tobytes())
             for program, name in ((self.program, kind), (self.hatch_program, ("marked", kind))):
@@ -360,14 +361,15 @@ class Scene:
         # back faces are never seen, and llvmpipe shades every fragment it is given
         self.ctx.enable(moderngl.CULL_FACE)
         self.ctx.front_face = "cw" if flip_y else "ccw"
-        # a cylinder's radius is the length of its model matrix's first column
-        thin = np.linalg.norm(instances.cylinders[:, :3, 0], axis=-1) < THIN_RADIUS
-        tube = np.zeros_like(thin) if instances.tubes is None else thin & instances.tubes
-        capped = thin & ~tube
+        cyl, n_cyl = instances.cylinders, instances.cylinders.shape[0]
+        tube = np.zeros(n_cyl, dtype=bool) if instances.tubes is None else instances.tubes
+        c_level = self.cylinder_levels(cyl)
+        kinds = []
+        for k, n in enumerate(CYLINDER_LEVELS):
+            at = c_level == k
+            for kind, pick in ((("cylinders", n), at & ~tube), (("tubes", n), at & tube)):
+                kinds.append((kind, cyl[pick], instances.cylinder_colour[pick]))
         level = self.sphere_levels(instances.spheres)
-        kinds = [("cylinders", ~thin), ("thin cylinders", capped), ("thin tubes", tube)]
-        kinds = [(kind, instances.cylinders[pick], instances.cylinder_colour[pick])
-                 for kind, pick in kinds]
         marked = instances.sphere_colour[:, 3] < UNMARKED
         for k, f in enumerate(SPHERE_LEVELS):
             for kind, pick in ((("spheres", f), (level == k) & ~marked),
@@ -379,6 +381,17 @@ class Scene:
                 self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
         self.ctx.disable(moderngl.CULL_FACE)
         self.ctx.front_face = "ccw"
+
+    def cylinder_levels(self, cylinders: np.ndarray) -> np.ndarray:
+        """Each cylinder's level of detail (index into meshes.CYLINDER_LEVELS) under the last
+        set_view: from its radius (a model matrix column's length) in px at its nearer end's
+        depth (as sphere_levels)."""
+        m = np.asarray(cylinders, dtype=float).reshape(-1, 4, 4)
+        view_proj, scale = self._px_scale
+        w_centre = m[:, :3, 3] @ view_proj[3, :3] + view_proj[3, 3]
+        w = w_centre - 0.5 * np.abs(m[:, :3, 2] @ view_proj[3, :3])
+        radius = np.sqrt((m[:, :3, 0] ** 2).sum(axis=1))
+        return cylinder_levels(np.where(w > 1e-9, radius * scale / np.maximum(w, 1e-9), np.inf))
 
     def sphere_levels(self, spheres: np.ndarray) -> np.ndarray:
         """Each sphere's level of detail (index into meshes.SPHERE_LEVELS) under the last
