@@ -81,17 +81,25 @@ class Hud:
                 [[0, 0, 0, 0], [w, 0, 1, 0], [w, h, 1, 1], [0, 0, 0, 0], [w, h, 1, 1],
                  [0, h, 0, 1]], dtype=np.float32), uniforms)
 
-    def draw_changing(self, size, state: HudState, lay: HudLayout,
-                      flip_y: bool = False) -> None:
-        """The bars' fill and the lines that change with the values, over draw_lasting's."""
+    def draw_changing(self, size, state: HudState, lay: HudLayout, flip_y: bool = False,
+                      fill: np.ndarray | None = None) -> None:
+        """The bars' fill and the lines that change with the values, over draw_lasting's;
+        `fill`: prepare_changing's answer for this state and layout, when it was asked before."""
+        if fill is None:
+            fill = self.prepare_changing(state, lay)
         with self._state(size, state, flip_y) as uniforms:
-            self._bar_parts(state, lay, (2,), uniforms)
-            key = (lay.size, lay.font_size, tuple(lay.text[k] for k in lay.changing))
-            if key != self._key:
-                self._pack(lay)
-                self._key = key
+            self._draw_bars(fill, uniforms)
             if self._quad_data.shape[0]:
                 self._draw_quads(self._texture, self._quad_data, uniforms)
+
+    def prepare_changing(self, state: HudState, lay: HudLayout) -> np.ndarray:
+        """What draw_changing draws, made ready: the changing lines packed into their texture
+        (when they changed), and the bars' fill quads, returned."""
+        key = (lay.size, lay.font_size, tuple(lay.text[k] for k in lay.changing))
+        if key != self._key:
+            self._pack(lay)
+            self._key = key
+        return bar_quads(state, lay, (2,))
 
     def _pack(self, lay: HudLayout) -> None:
         """The changing lines, clipped to the HUD's box as text_image clips them, one above
@@ -130,9 +138,11 @@ class Hud:
         return texture
 
     def _bar_parts(self, state, lay, parts, uniforms) -> None:
+        self._draw_bars(bar_quads(state, lay, parts), uniforms)
+
+    def _draw_bars(self, quads: np.ndarray, uniforms) -> None:
         import moderngl
 
-        quads = bar_quads(state, lay, parts)
         if not quads.shape[0]:
             return
         data = quads.tobytes()

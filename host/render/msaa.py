@@ -129,15 +129,17 @@ class MultisampledScene:
         self._resolve_vao = ctx.vertex_array(self.resolve, [(self._vbo, "2f", "in_pos")])
 
     def draw(self, image, viewport: tuple[int, int, int, int], instances: FrameInstances,
-             cam: Camera, meanwhile=None, ground=None) -> None:
+             cam: Camera, overlays=None, ground=None) -> None:
         """Background, grid, shade and arm into the fbo `image` (single-sampled), the scene in
-        its GL `viewport`, drawn upside down (Scene.render's flip_y). `meanwhile()` (or None)
-        draws into `image` outside the viewport (the HUD, the strip chart) while llvmpipe's
-        threads rasterise the arm: the ground is copied first, then the arm drawn, and nothing
-        after it is a blit (llvmpipe's blits wait for every queued draw), so the frame's draws
-        are all queued before the first wait, the read-back. `ground`: None or (key,
-        draw) — `draw()` adds to the ground image what stays the same while `key` does (the
-        HUD's frames and names, the strip chart's panels)."""
+        its GL `viewport`, drawn upside down (Scene.render's flip_y). `overlays()` (or None)
+        makes ready what goes into `image` outside the viewport (the HUD, the strip chart)
+        while llvmpipe's threads rasterise the arm, and returns what draws it, called with the
+        arm's resolve: the ground is copied first, then the arm drawn, and nothing after it is
+        a blit (llvmpipe's blits wait for every queued draw). The resolve waits for the arm
+        (llvmpipe finishes a texture's drawing before it is sampled); the overlays drawn in
+        the same pass as it are rasterised with it. `ground`: None or (key, draw) — `draw()`
+        adds to the ground image what stays the same while `key` does (the HUD's frames and
+        names, the strip chart's panels)."""
         import moderngl
 
         ctx, scene = self.ctx, self.scene
@@ -147,24 +149,25 @@ class MultisampledScene:
         # textured quad costs 2.5), waiting for every draw queued: first, before any
         ctx.copy_framebuffer(image, ground)
 
-        def over_ground() -> None:  # the image: the shade and `meanwhile`, over the ground
+        def over_ground():  # the image: the shade over the ground; the overlays made ready
             image.use()
             scene.draw_shade(scene.set_view(cam, viewport, flip_y=True), instances)
-            if meanwhile is not None:
-                meanwhile()
+            return None if overlays is None else overlays()
 
         if not self.samples:  # the ground's depth came with it: the arm straight on top
             image.use()
             vp = scene.set_view(cam, viewport, flip_y=True)
             scene.draw_shade(vp, instances)
             scene.draw_arm(instances, flip_y=True)
-            if meanwhile is not None:
-                meanwhile()
+            if overlays is not None:
+                overlays()()
             return
         view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ cam.view_proj(viewport[2] / viewport[3])
         box = screen_box(instances, view_proj, viewport[2:])
         if box is None:
-            over_ground()
+            draw_overlays = over_ground()
+            if draw_overlays is not None:
+                draw_overlays()
             return
         # the arm first: llvmpipe's threads rasterise it while the image is composed
         window = target_window(box, viewport[2:])
@@ -179,7 +182,7 @@ class MultisampledScene:
         target.fbo.color_mask = (True, True, True, True)
         target.fbo.use()
         scene.draw_arm(instances, flip_y=True)
-        over_ground()
+        draw_overlays = over_ground()
         image.use()
         origin = (viewport[0] + window[0], viewport[1] + window[1])
         ctx.viewport = (*origin, *window[2:])
@@ -198,6 +201,8 @@ class MultisampledScene:
         ctx.disable(moderngl.BLEND)
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         ctx.enable(moderngl.DEPTH_TEST)
+        if draw_overlays is not None:
+            draw_overlays()
 
     def _ground(self, size, viewport, cam: Camera, extra=None):
         """The image with the background and, in `viewport`, the grid (multisampled, resolved),

@@ -152,12 +152,17 @@ class OffscreenRenderer:
             keys.append(strip.static_key(chart, lay.plots, fs))
             lasting.append(lambda: strip.draw_static(size, chart, lay.plots, fs, flip_y=True))
 
-        def overlays() -> None:  # outside the scene's viewport: drawn while the arm rasterises
-            self.ctx.viewport = (0, 0, *size)
-            if hud is not None:
-                hud_gl.draw_changing(size, hud, hud_lay, flip_y=True)
-            if strip is not None:  # the traces' numpy, too, while llvmpipe's threads work
-                strip.draw_traces(size, with_traces(chart, plots, fs), lay.plots, flip_y=True)
+        def overlays():  # outside the scene's viewport: made ready while the arm rasterises
+            fill = None if hud is None else hud_gl.prepare_changing(hud, hud_lay)
+            traced = None if strip is None else with_traces(chart, plots, fs)
+
+            def draw() -> None:  # … and drawn with the arm's resolve
+                self.ctx.viewport = (0, 0, *size)
+                if hud is not None:
+                    hud_gl.draw_changing(size, hud, hud_lay, flip_y=True, fill=fill)
+                if strip is not None:
+                    strip.draw_traces(size, traced, lay.plots, flip_y=True)
+            return draw
 
         ground = (tuple(keys), lambda: [draw() for draw in lasting]) if keys else None
         self._msaa.draw(self.fbo, gl_viewport(lay.scene, self.height, True), instances, cam,
