@@ -13,7 +13,7 @@ from myoarm.host.dynamics.motion import cosine_motion, sample_times
 from myoarm.host.muscles.estimator import estimate
 from myoarm.host.render.geometry import build_instances
 from myoarm.host.render.hud import HudState
-from myoarm.host.render.msaa import QUANTUM, screen_box, target_window
+from myoarm.host.render.msaa import QUANTUM, grid_depth_box, screen_box, target_window
 from myoarm.host.render.offscreen import OffscreenRenderer
 from myoarm.host.render.scene import BACKGROUND, Camera
 from myoarm.host.render.strip_chart import PlotState, strip_series
@@ -142,3 +142,42 @@ def test_single_sampled_frames_over_the_kept_ground_are_scene_renders(arm, poses
                 renderer.scene.render(fbo, inst, cam, hud, flip_y=True, plots=plot)
                 want = np.frombuffer(fbo.read(components=3, alignment=1), np.uint8)
             np.testing.assert_array_equal(image, want.reshape(h, w, 3))
+
+
+def test_the_grid_hides_the_arm_only_where_it_reaches_below_the_ground(poses):
+    """The grid's depth goes into the arm's target only round the parts below the ground when
+    the camera is above it (the arm's base here), nowhere when the whole arm is above it, and
+    everywhere from below."""
+    size = (500, 300)
+    cam = Camera.fit(poses.bounds, size[0] / size[1])
+    view_proj = cam.view_proj(size[0] / size[1])
+    inst = poses.frame(3)
+    whole = screen_box(inst, view_proj, size)
+    dips = grid_depth_box(inst, cam, view_proj, size)
+    assert dips is not None and whole is not None
+    # every point of the primitives below the ground (their boxes' lower corners) is in it
+    below = np.concatenate([inst.cylinders[:, :3, 3], inst.spheres[:, :3, 3]])
+    radius = np.concatenate([np.linalg.norm(inst.cylinders[:, :3, 0], axis=1),
+                             np.linalg.norm(inst.spheres[:, :3, :3], axis=1).max(axis=1)])
+    low = below[below[:, 2] - radius < 0.0]
+    assert low.shape[0] > 0  # the base dips below the ground
+    clip = low @ view_proj[:, :3].T + view_proj[:, 3]
+    px = (clip[:, :2] / clip[:, 3:] + 1.0) * 0.5 * np.array(size)
+    assert (px[:, 0] >= dips[0]).all() and (px[:, 0] <= dips[2]).all()
+    assert (px[:, 1] >= dips[1]).all() and (px[:, 1] <= dips[3]).all()
+    area = (dips[2] - dips[0]) * (dips[3] - dips[1])
+    assert area < 0.5 * (whole[2] - whole[0]) * (whole[3] - whole[1])
+    lifted = dataclasses.replace(inst, cylinders=inst.cylinders + _up(0.5),
+                                 spheres=inst.spheres + _up(0.5))
+    assert grid_depth_box(lifted, cam, view_proj, size) is None
+    under = dataclasses.replace(cam, elevation=-0.5)
+    assert under.eye[2] < 0.0
+    assert grid_depth_box(lifted, under, under.view_proj(size[0] / size[1]), size) == \
+        (0, 0, *size)
+
+
+def _up(dz: float) -> np.ndarray:
+    """What added to model matrices moves them up by dz."""
+    m = np.zeros((4, 4), np.float32)
+    m[2, 3] = dz
+    return m

@@ -7,9 +7,9 @@ single-sampled (a smooth disc), and only the arm is drawn multisampled, into a t
 of its box on screen (`screen_box`), on transparent black. Its samples averaged (the resolve,
 in the pass that blends it), that target holds the arm premultiplied by its coverage, and
 blended ONE, ONE_MINUS_SRC_ALPHA over the frame it gives the multisampled picture's edges.
-The grid is drawn into the arm's target too, depth only: where a grid line lies in front of
-the arm (parts below the ground) the arm's samples stay empty and the ground's line shows
-through.
+The grid is drawn into the arm's target too, depth only, where parts of the arm reach below the
+ground: where a grid line lies in front of the arm there the arm's samples stay empty and the
+ground's line shows through.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 
 from myoarm.host.render.geometry import FrameInstances
 from myoarm.host.render.scene import BACKGROUND, Camera, Scene
+from myoarm.host.render.shadow import GROUND_Z
 
 QUANTUM = 64  # px: the arm's target grows in these steps, so a few sizes serve a whole motion
 MARGIN_PX = 2  # px round the box: sample positions and rounding
@@ -65,12 +66,16 @@ def primitive_boxes(instances: FrameInstances) -> tuple[np.ndarray, np.ndarray]:
 
 
 def screen_box(instances: FrameInstances, view_proj: np.ndarray,
-               size: tuple[int, int]) -> tuple[int, int, int, int] | None:
+               size: tuple[int, int], below: float | None = None
+               ) -> tuple[int, int, int, int] | None:
     """The pixels (x0, y0, x1, y1) of a viewport of `size` (w, h) that the instances can cover
     under `view_proj` (rows as in GL: whatever y the matrix gives), widened by MARGIN_PX and
     clipped to the viewport; None if nothing is in view; the whole viewport if a box reaches
-    behind the camera."""
+    behind the camera. `below` (m): only the primitives whose boxes reach below that height."""
     centre, half = primitive_boxes(instances)
+    if below is not None:
+        dips = centre[:, 2] - half[:, 2] < below
+        centre, half = centre[dips], half[dips]
     if not centre.shape[0]:
         return None
     w, h = size
@@ -87,6 +92,17 @@ def screen_box(instances: FrameInstances, view_proj: np.ndarray,
     x1 = min(math.ceil((hx + 1.0) * 0.5 * w) + MARGIN_PX, w)
     y1 = min(math.ceil((hy + 1.0) * 0.5 * h) + MARGIN_PX, h)
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+def grid_depth_box(instances: FrameInstances, cam: Camera, view_proj: np.ndarray,
+                   size: tuple[int, int]) -> tuple[int, int, int, int] | None:
+    """Where the grid's depth must go into the arm's target (pixels as screen_box's), or None
+    for nowhere. Seen from above the ground a ray meets whatever lies above it before the
+    ground, so a grid line can hide only the parts below it: the box of the primitives that
+    reach below the ground; seen from below, it can hide anything: the whole viewport."""
+    if cam.eye[2] <= GROUND_Z:
+        return (0, 0, *size)
+    return screen_box(instances, view_proj, size, below=GROUND_Z)
 
 
 def target_window(box: tuple[int, int, int, int], size: tuple[int, int]
@@ -176,11 +192,16 @@ class MultisampledScene:
         ctx.viewport = (0, 0, *window[2:])
         target.fbo.clear(0.0, 0.0, 0.0, 0.0, 1.0)  # whole: llvmpipe clears whole tiles faster
         scene.set_view(cam, viewport, flip_y=True, window=window)
-        target.fbo.color_mask = (False, False, False, False)  # the grid's depth only
-        target.fbo.use()  # moderngl sets the mask when the fbo is bound
-        scene.draw_grid()
-        target.fbo.color_mask = (True, True, True, True)
-        target.fbo.use()
+        dips = grid_depth_box(instances, cam, view_proj, viewport[2:])
+        if dips is not None:
+            wx, wy = window[:2]
+            ctx.scissor = (dips[0] - wx, dips[1] - wy, dips[2] - dips[0], dips[3] - dips[1])
+            target.fbo.color_mask = (False, False, False, False)  # the grid's depth only
+            target.fbo.use()  # moderngl sets the mask when the fbo is bound
+            scene.draw_grid()
+            target.fbo.color_mask = (True, True, True, True)
+            target.fbo.use()
+            ctx.scissor = None
         scene.draw_arm(instances, flip_y=True)
         draw_overlays = over_ground()
         image.use()
