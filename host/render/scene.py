@@ -25,87 +25,19 @@ from myoarm.host.render.meshes import (
     geodesic_mesh,
     sphere_levels,
 )
+from myoarm.host.render.scene_glsl import (
+    FRAGMENT,
+    HATCH_FRAGMENT,
+    LINE_FRAGMENT,
+    LINE_VERTEX,
+    UNMARKED,
+    VERTEX,
+)
 
 BACKGROUND = (0.13, 0.14, 0.17)
 GRID_COLOUR = (0.38, 0.40, 0.45)
 GRID_SPACING = 0.05  # m
 AMBIENT = 0.35
-
-_VERTEX = """
-#version 330
-uniform mat4 u_view_proj;
-in vec3 in_pos;
-in vec3 in_normal;
-in mat4 in_model;
-in vec4 in_colour;
-out vec3 v_normal;
-out vec4 v_colour;
-void main() {
-    gl_Position = u_view_proj * in_model * vec4(in_pos, 1.0);
-    // the normal matrix transpose(inverse(A)) up to the factor 1/det(A) > 0, which the fragment's
-    // normalize() removes: A's cofactors, three cross products instead of a 4×4 inverse per
-    // vertex (llvmpipe runs vertex shaders on the CPU)
-    mat3 a = mat3(in_model);
-    mat3 cof = mat3(cross(a[1], a[2]), cross(a[2], a[0]), cross(a[0], a[1]));
-    v_normal = cof * in_normal;
-    v_colour = in_colour;
-}
-"""
-
-_FRAGMENT = """
-#version 330
-uniform vec3 u_light;
-uniform float u_ambient;
-in vec3 v_normal;
-in vec4 v_colour;
-out vec4 f_colour;
-void main() {
-    float diffuse = max(dot(normalize(v_normal), u_light), 0.0);
-    vec3 rgb = v_colour.rgb * (u_ambient + (1.0 - u_ambient) * diffuse);
-    f_colour = vec4(rgb, 1.0);
-}
-"""
-
-# the same, with a belly's mark (geometry.MARK_*) in alpha: 0.75 diagonal hatch, 0.5
-# cross-hatch; only the marked bellies are drawn with it (llvmpipe computes both branches
-# for every fragment)
-_HATCH_FRAGMENT = """
-#version 330
-uniform vec3 u_light;
-uniform float u_ambient;
-// the hatches in the scene's own pixels, row 0 at its top whether the frame is drawn upside down
-// (offscreen) or not (a window): (x of its left edge, y of its top edge, +1 or -1 per row)
-uniform vec3 u_origin;
-in vec3 v_normal;
-in vec4 v_colour;
-out vec4 f_colour;
-void main() {
-    float diffuse = max(dot(normalize(v_normal), u_light), 0.0);
-    vec3 rgb = v_colour.rgb * (u_ambient + (1.0 - u_ambient) * diffuse);
-    vec2 p = vec2(gl_FragCoord.x - u_origin.x, u_origin.z * (gl_FragCoord.y - u_origin.y));
-    float up = mod(p.x + p.y, 8.0);
-    float down = mod(p.x - p.y + 1024.0, 8.0);
-    if (v_colour.a < 0.875 && v_colour.a >= 0.625 && up < 3.0) rgb *= 0.35;
-    if (v_colour.a < 0.625 && (up < 2.0 || down < 2.0)) rgb *= 0.45;
-    f_colour = vec4(rgb, 1.0);
-}
-"""
-UNMARKED = 0.875  # a colour's alpha at or above this: no mark (geometry.MARK_NONE is 1)
-
-_LINE_VERTEX = """
-#version 330
-uniform mat4 u_view_proj;
-in vec3 in_pos;
-void main() { gl_Position = u_view_proj * vec4(in_pos, 1.0); }
-"""
-
-_LINE_FRAGMENT = """
-#version 330
-uniform vec3 u_colour;
-out vec4 f_colour;
-void main() { f_colour = vec4(u_colour, 1.0); }
-"""
-
 
 def grid_lines(half_extent: float, spacing: float = GRID_SPACING, z: float = 0.0) -> np.ndarray:
     """Line segments (2n, 3) of a square grid in the plane z (the ground)."""
@@ -222,9 +154,9 @@ class Scene:
 
     def __init__(self, ctx, grid_half_extent: float = 0.5):
         self.ctx = ctx
-        self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self.hatch_program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_HATCH_FRAGMENT)
-        self.line_program = ctx.program(vertex_shader=_LINE_VERTEX, fragment_shader=_LINE_FRAGMENT)
+        self.program = ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
+        self.hatch_program = ctx.program(vertex_shader=VERTEX, fragment_shader=HATCH_FRAGMENT)
+        self.line_program = ctx.program(vertex_shader=LINE_VERTEX, fragment_shader=LINE_FRAGMENT)
         self._kinds = {}
         meshes = []
         for n in CYLINDER_LEVELS:
@@ -361,24 +293,23 @@ class Scene:
         # back faces are never seen, and llvmpipe shades every fragment it is given
         self.ctx.enable(moderngl.CULL_FACE)
         self.ctx.front_face = "cw" if flip_y else "ccw"
-        cyl, n_cyl = instances.cylinders, instances.cylinders.shape[0]
-        tube = np.zeros(n_cyl, dtype=bool) if instances.tubes is None else instances.tubes
-        c_level = self.cylinder_levels(cyl)
-        kinds = []
-        for k, n in enumerate(CYLINDER_LEVELS):
-            at = c_level == k
-            for kind, pick in ((("cylinders", n), at & ~tube), (("tubes", n), at & tube)):
-                kinds.append((kind, cyl[pick], instances.cylinder_colour[pick]))
-        level = self.sphere_levels(instances.spheres)
+        cyl = instances.cylinders
+        tube = np.zeros(cyl.shape[0], dtype=bool) if instances.tubes is None else \
+            instances.tubes
+        spheres = instances.spheres
         marked = instances.sphere_colour[:, 3] < UNMARKED
-        for k, f in enumerate(SPHERE_LEVELS):
-            for kind, pick in ((("spheres", f), (level == k) & ~marked),
-                               (("marked", ("spheres", f)), (level == k) & marked)):
-                kinds.append((kind, instances.spheres[pick], instances.sphere_colour[pick]))
-        for kind, models, colours in kinds:
-            n = self._upload(kind, models, colours)
-            if n:
-                self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
+        # a group per level of detail and capped or not (cylinders), marked or not (spheres)
+        for kind_of, group, models, colours in (
+            (_cylinder_kind, 2 * self.cylinder_levels(cyl) + tube, cyl,
+             instances.cylinder_colour),
+            (_sphere_kind, 2 * self.sphere_levels(spheres) + marked, spheres,
+             instances.sphere_colour),
+        ):
+            for g, some, their in _groups(group, models, colours):
+                kind = kind_of(g)
+                n = self._upload(kind, some, their)
+                if n:
+                    self._kinds[kind][0].render(moderngl.TRIANGLES, instances=n)
         self.ctx.disable(moderngl.CULL_FACE)
         self.ctx.front_face = "ccw"
 
@@ -431,6 +362,29 @@ class Scene:
 
             self._strip = StripChart(self.ctx)
         return self._strip
+
+
+def _cylinder_kind(group: int):
+    """draw_arm's cylinder group 2 · level + (1 without caps) → its kind in Scene._kinds."""
+    return ("tubes" if group % 2 else "cylinders", CYLINDER_LEVELS[group // 2])
+
+
+def _sphere_kind(group: int):
+    """draw_arm's sphere group 2 · level + (1 if marked) → its kind in Scene._kinds."""
+    kind = ("spheres", SPHERE_LEVELS[group // 2])
+    return ("marked", kind) if group % 2 else kind
+
+
+def _groups(group: np.ndarray, models: np.ndarray, colours: np.ndarray):
+    """(group, its models, its colours) for each group number met in `group` (n,), smallest
+    first, the instances in their order."""
+    if not group.size:
+        return
+    order = np.argsort(group, kind="stable")
+    g, models, colours = group[order], models[order], colours[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    for s, e in zip(starts.tolist(), [*starts[1:].tolist(), g.size], strict=True):
+        yield int(g[s]), models[s:e], colours[s:e]
 
 
 def render(ctx, fbo, frame_instances: FrameInstances, camera: Camera | None = None) -> Camera:
