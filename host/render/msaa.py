@@ -37,14 +37,15 @@ void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
 _RESOLVE_FRAGMENT = """
 #version 330
 uniform sampler2DMS u_arm;
-uniform int u_samples;
 uniform ivec2 u_origin;  // the arm target's corner in the frame's pixels
 out vec4 f_colour;
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy) - u_origin;
+    // the samples' count a constant (SAMPLES, set when the program is built): unrolled, each
+    // fetch's sample a constant
     vec4 sum = vec4(0.0);
-    for (int k = 0; k < u_samples; ++k) sum += texelFetch(u_arm, p, k);
-    f_colour = sum / float(u_samples);
+    for (int k = 0; k < SAMPLES; ++k) sum += texelFetch(u_arm, p, k);
+    f_colour = sum * (1.0 / float(SAMPLES));
 }
 """
 
@@ -139,7 +140,10 @@ class MultisampledScene:
         self.ctx, self.scene, self.samples = ctx, scene, samples
         self._base = None  # (key, fbo, renderbuffer): the ground of one camera and layout
         self._targets: dict[tuple[int, int], _Target] = {}
-        self.resolve = ctx.program(vertex_shader=_QUAD_VERTEX, fragment_shader=_RESOLVE_FRAGMENT)
+        self.resolve = ctx.program(
+            vertex_shader=_QUAD_VERTEX,
+            fragment_shader=_RESOLVE_FRAGMENT.replace(
+                "#version 330\n", f"#version 330\n#define SAMPLES {max(samples, 1)}\n", 1))
         corners = np.array([-1, -1, 1, -1, 1, 1, -1, -1, 1, 1, -1, 1], dtype=np.float32)
         self._vbo = ctx.buffer(corners.tobytes())
         self._resolve_vao = ctx.vertex_array(self.resolve, [(self._vbo, "2f", "in_pos")])
@@ -212,7 +216,6 @@ class MultisampledScene:
         ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA  # premultiplied
         target.texture.use(0)
         self.resolve["u_arm"].value = 0
-        self.resolve["u_samples"].value = self.samples
         self.resolve["u_origin"].value = origin
         # only the box is resolved (≈ 4/5 of the window): nothing is drawn outside it
         ctx.scissor = (viewport[0] + box[0], viewport[1] + box[1], box[2] - box[0],
