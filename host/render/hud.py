@@ -268,9 +268,11 @@ def bar_quads(state: HudState, lay: HudLayout, parts: tuple[int, ...] = (0, 1, 2
     colours = np.concatenate([(
         np.tile(OUTLINE_COLOUR, (m, 1)), np.tile(BAR_INSIDE, (m, 1)),
         np.stack([np.ones(m), 1 - filled, 1 - filled, np.ones(m)], axis=-1))[k] for k in parts])
-    x0, y0, x1, y1 = rects.T
-    corners = np.stack([np.stack([x0, y0], -1), np.stack([x1, y0], -1), np.stack([x1, y1], -1),
-                        np.stack([x0, y0], -1), np.stack([x1, y1], -1), np.stack([x0, y1], -1)],
-                       axis=1)  # (n, 6, 2)
-    col = np.repeat(colours[:, None, :], 6, axis=1)
-    return np.concatenate([corners, col], axis=-1).reshape(-1, 6).astype(np.float32)
+    out = np.empty((rects.shape[0], 6, 6), np.float32)
+    # the corners (x0, y0), (x1, y0), (x1, y1); (x0, y0), (x1, y1), (x0, y1)
+    out[:, :, :2] = rects[:, _QUAD_CORNERS].reshape(-1, 6, 2)
+    out[:, :, 2:] = colours[:, None, :]
+    return out.reshape(-1, 6)
+
+
+_QUAD_CORNERS = np.array([0, 1, 2, 1, 2, 3, 0, 1, 2, 3, 0, 3])
