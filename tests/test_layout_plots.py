@@ -24,6 +24,7 @@ from myoarm.host.render.strip_chart import (
     MUSCLE_COLOURS,
     PANEL_COLOUR,
     SERVO_COLOUR,
+    TRACE_STEP_PX,
     PlotState,
     StripHistory,
     chart_layout,
@@ -210,7 +211,7 @@ def test_all_traces_at_once_are_each_trace_drawn_alone(now):
     plot = PlotState(series, now)
     chart = chart_layout(plot, rect, fs, traces=False)
     assert chart.traces.shape == (0, 8)
-    width, n_pts = max(2.0, fs / 6.0), int(chart.areas[0][2])
+    width, n_pts = max(2.0, fs / 6.0), int(chart.areas[0][2] // TRACE_STEP_PX)
     want = [smooth_line(trace_points(t, act[:, k], now, 5.0, chart.areas[0], 0.0, 1.0, n_pts),
                         width, (*MUSCLE_COLOURS[k], 1.0)) for k in range(3)]
     for j, area in enumerate(chart.areas[1:]):

@@ -28,6 +28,9 @@ PANEL_COLOUR = (0.17, 0.18, 0.22, 1.0)
 FRAME_COLOUR = (0.45, 0.47, 0.52, 1.0)
 ZERO_COLOUR = (0.32, 0.34, 0.38, 1.0)
 GAP = 6  # px between and around the panels
+# px between a trace's points at most, when it has more samples than that (a line 3 px wide or
+# more, with smooth edges, drawn through every pixel looks the same, at twice the triangles)
+TRACE_STEP_PX = 2
 NICE_STEPS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)  # a panel's ± range, × 10^k
 
 
@@ -252,8 +255,8 @@ def with_traces(chart: ChartLayout, plot: PlotState, font_size: int) -> ChartLay
     width = max(2.0, font_size / 6.0)
     t = np.asarray(s.t, float)
     idx = np.flatnonzero((t >= plot.now - plot.span_s) & (t <= plot.now))
-    n_pts = int(areas[0][2])
-    if n_pts and idx.size > n_pts:  # more points than pixels: every k-th, as trace_points
+    n_pts = int(areas[0][2] // TRACE_STEP_PX)
+    if n_pts and idx.size > n_pts:  # more points than that: every k-th, as trace_points
         idx = idx[::-int(math.ceil(idx.size / n_pts))][::-1]
     m = s.activation.shape[1]
     rows = [np.asarray(s.activation, float)[idx].T]
