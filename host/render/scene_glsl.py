@@ -11,7 +11,7 @@ in vec4 in_colour;
 out vec3 v_normal;
 out vec4 v_colour;
 void main() {
-    gl_Position = u_view_proj * in_model * vec4(in_pos, 1.0);
+    gl_Position = u_view_proj * (in_model * vec4(in_pos, 1.0));  // two mat4 × vec4, no mat4 × mat4
     // the normal matrix transpose(inverse(A)) up to the factor 1/det(A) > 0, which the fragment's
     // normalize() removes: A's cofactors, three cross products instead of a 4×4 inverse per
     // vertex (llvmpipe runs vertex shaders on the CPU)
