@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import re
 
 import numpy as np
@@ -76,6 +77,7 @@ def decode(item: Item, data: bytes) -> int:
 FAST_READ_MIN_FIRMWARE = {"430": 45, "330": 46}  # X430 v45+, X330 v46+ (e-manual)
 
 
+@functools.cache  # asked for every fast read the emulator answers
 def fast_read_min_firmware(model_name: str) -> int | None:
     """The firmware a model needs for FAST_SYNC_READ (None: not known to have it)."""
     m = re.match(r"X[A-Z]*(\d{3})-", model_name)

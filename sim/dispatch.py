@@ -196,13 +196,6 @@ class ServoSet:
                 for k, (s, seg) in enumerate(zip(chain, segments, strict=True))]
 
 
-
-_MIN_FIRMWARE: dict[str, int | None] = {}  # model → fast_read_min_firmware (a regex each call)
-
-
 def _has_fast_reads(s: Servo) -> bool:
-    model = s.profile.model_name
-    if model not in _MIN_FIRMWARE:
-        _MIN_FIRMWARE[model] = fast_read_min_firmware(model)
-    needed = _MIN_FIRMWARE[model]
+    needed = fast_read_min_firmware(s.profile.model_name)
     return s.profile.fast_sync_read and needed is not None and s.get("Firmware Version") >= needed

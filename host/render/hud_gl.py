@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from myoarm.host.render.buffers import write_grown
 from myoarm.host.render.hud import (
     COLOUR_FRAGMENT,
     PIXEL_VERTEX,
@@ -145,20 +146,14 @@ class Hud:
 
         if not quads.shape[0]:
             return
-        data = quads.tobytes()
-        if len(data) > self._bars.size:
-            self._bars.orphan(len(data))
-        self._bars.write(data)
+        write_grown(self._bars, quads.tobytes())
         self.program["u_size"].value, self.program["u_flip"].value = uniforms
         self._bars_vao.render(moderngl.TRIANGLES, vertices=quads.shape[0])
 
     def _draw_quads(self, texture, quads: np.ndarray, uniforms) -> None:
         import moderngl
 
-        data = quads.tobytes()
-        if len(data) > self._quads.size:
-            self._quads.orphan(len(data))
-        self._quads.write(data)
+        write_grown(self._quads, quads.tobytes())
         texture.use(0)
         self.tex_program["u_size"].value, self.tex_program["u_flip"].value = uniforms
         self.tex_program["u_text"].value = 0

@@ -165,29 +165,24 @@ class MultisampledScene:
         ctx, scene = self.ctx, self.scene
         ground = self._ground(image.size, viewport, cam, ground)
 
-        # llvmpipe's blit is a copy made at once (0.1 ms at 1280×720; drawing the ground as a
-        # textured quad costs 2.5), waiting for every draw queued: first, before any
+        # llvmpipe's blit is a copy made at once (drawing the ground as a textured quad costs
+        # several times more), waiting for every draw queued: first, before any
         ctx.copy_framebuffer(image, ground)
 
-        def over_ground():  # the image: the shade over the ground; the overlays made ready
-            image.use()
+        def over_ground():  # the image: the shade over the ground; the overlays made ready,
+            image.use()     # and what draws them returned
             scene.draw_shade(scene.set_view(cam, viewport, flip_y=True), instances)
-            return None if overlays is None else overlays()
+            return (lambda: None) if overlays is None else overlays()
 
         if not self.samples:  # the ground's depth came with it: the arm straight on top
-            image.use()
-            vp = scene.set_view(cam, viewport, flip_y=True)
-            scene.draw_shade(vp, instances)
+            draw_overlays = over_ground()
             scene.draw_arm(instances, flip_y=True)
-            if overlays is not None:
-                overlays()()
+            draw_overlays()
             return
         view_proj = np.diag([1.0, -1.0, 1.0, 1.0]) @ cam.view_proj(viewport[2] / viewport[3])
         box = screen_box(instances, view_proj, viewport[2:])
         if box is None:
-            draw_overlays = over_ground()
-            if draw_overlays is not None:
-                draw_overlays()
+            over_ground()()
             return
         # the arm first: llvmpipe's threads rasterise it while the image is composed
         window = target_window(box, viewport[2:])
@@ -225,8 +220,7 @@ class MultisampledScene:
         ctx.disable(moderngl.BLEND)
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         ctx.enable(moderngl.DEPTH_TEST)
-        if draw_overlays is not None:
-            draw_overlays()
+        draw_overlays()
 
     def _ground(self, size, viewport, cam: Camera, extra=None):
         """The image with the background and, in `viewport`, the grid (multisampled, resolved),

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from myoarm.host.render.buffers import write_grown
 from myoarm.host.render.geometry import FrameInstances
 from myoarm.host.render.meshes import (
     CYLINDER_LEVELS,
@@ -167,7 +168,9 @@ class Scene:
         for kind, (mesh, index) in meshes:
             vbo = ctx.buffer(mesh.tobytes())
             ibo = ctx.buffer(index.tobytes())
-            for program, name in ((self.program, kind), (self.hatch_program, ("marked", kind))):
+            # a belly's marks: the spheres' kinds also with the hatches
+            marked = ((self.hatch_program, ("marked", kind)),) if kind[0] == "spheres" else ()
+            for program, name in ((self.program, kind), *marked):
                 inst = ctx.buffer(reserve=64 * 80)
                 vao = ctx.vertex_array(program, [
                     (vbo, "3f 3f", "in_pos", "in_normal"),
@@ -197,12 +200,9 @@ class Scene:
         n = models.shape[0]
         if n == 0:
             return 0
-        data = np.concatenate([
+        write_grown(inst, np.concatenate([
             np.swapaxes(models, -1, -2).reshape(n, 16), colours.reshape(n, 4)
-        ], axis=1).astype(np.float32).tobytes()
-        if len(data) > inst.size:
-            inst.orphan(len(data))
-        inst.write(data)
+        ], axis=1).astype(np.float32).tobytes())
         return n
 
     def render(self, fbo, instances: FrameInstances, camera: Camera | None = None,
@@ -318,22 +318,25 @@ class Scene:
         set_view: from its radius (a model matrix column's length) in px at its nearer end's
         depth (as sphere_levels)."""
         m = np.asarray(cylinders, dtype=float).reshape(-1, 4, 4)
-        view_proj, scale = self._px_scale
-        w_centre = m[:, :3, 3] @ view_proj[3, :3] + view_proj[3, 3]
-        w = w_centre - 0.5 * np.abs(m[:, :3, 2] @ view_proj[3, :3])
+        w_ends = 0.5 * np.abs(m[:, :3, 2] @ self._px_scale[0][3, :3])
         radius = np.sqrt((m[:, :3, 0] ** 2).sum(axis=1))
-        return cylinder_levels(np.where(w > 1e-9, radius * scale / np.maximum(w, 1e-9), np.inf))
+        return cylinder_levels(self._size_px(radius, m[:, :3, 3], -w_ends))
 
     def sphere_levels(self, spheres: np.ndarray) -> np.ndarray:
         """Each sphere's level of detail (index into meshes.SPHERE_LEVELS) under the last
         set_view: from its largest semi-axis (a model matrix column) in px at its centre's
         depth (perspective: px per m = (viewport height / 2) / tan(fov_y / 2) / clip w)."""
         m = np.asarray(spheres, dtype=float).reshape(-1, 4, 4)
-        view_proj, scale = self._px_scale
-        w = m[:, :3, 3] @ view_proj[3, :3] + view_proj[3, 3]
         semi = np.linalg.norm(m[:, :3, :3], axis=1).max(axis=1)
-        # behind or at the camera: the finest
-        return sphere_levels(np.where(w > 1e-9, semi * scale / np.maximum(w, 1e-9), np.inf))
+        return sphere_levels(self._size_px(semi, m[:, :3, 3]))
+
+    def _size_px(self, size_m, centre, w_offset=0.0) -> np.ndarray:
+        """Sizes (n,) m at points `centre` (n, 3) in px on screen under the last set_view, at
+        clip w = the centre's + `w_offset`; behind or at the camera infinite (the finest
+        level)."""
+        view_proj, scale = self._px_scale
+        w = centre @ view_proj[3, :3] + view_proj[3, 3] + w_offset
+        return np.where(w > 1e-9, size_m * scale / np.maximum(w, 1e-9), np.inf)
 
     def draw_overlays(self, size: tuple[int, int], lay, hud=None, plots=None,
                       flip_y: bool = False) -> None:

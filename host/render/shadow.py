@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from myoarm.host.render.buffers import write_grown
+
 GROUND_Z = 0.0  # m: the grid's plane
 LIFT = 5e-4  # m above the ground: drawn over the grid lines' depth, under everything else
 STRENGTH = 0.55  # darkening right under a sphere touching the ground
@@ -72,10 +74,7 @@ class ContactShade:
         blobs = shade_blobs(spheres)
         if not blobs.shape[0]:
             return
-        data = blobs.tobytes()
-        if len(data) > self._inst.size:
-            self._inst.orphan(len(data))
-        self._inst.write(data)
+        write_grown(self._inst, blobs.tobytes())
         self.program["u_view_proj"].write(view_proj_bytes)
         self.program["u_z"].value = GROUND_Z + LIFT
         ctx = self.ctx

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from myoarm.host.render.buffers import write_grown
 from myoarm.host.render.hud import (
     COLOUR_FRAGMENT,
     PIXEL_VERTEX,
@@ -111,10 +112,7 @@ class StripChart:
         ctx = self.ctx
         with self._state(size, rect, flip_y) as (u_size, flip):
             tris = np.concatenate([chart.triangles, chart.swatches])
-            data = tris.tobytes()
-            if len(data) > self._vbo.size:
-                self._vbo.orphan(len(data))
-            self._vbo.write(data)
+            write_grown(self._vbo, tris.tobytes())
             self.program["u_size"].value = u_size
             self.program["u_flip"].value = flip
             ctx.disable(moderngl.BLEND)  # panels, frames and keys are opaque
@@ -138,10 +136,7 @@ class StripChart:
         if not chart.traces.shape[0]:
             return
         with self._state(size, rect, flip_y) as (u_size, flip):
-            data = chart.traces.tobytes()
-            if len(data) > self._lines.size:
-                self._lines.orphan(len(data))
-            self._lines.write(data)
+            write_grown(self._lines, chart.traces.tobytes())
             self.line_program["u_size"].value = u_size
             self.line_program["u_flip"].value = flip
             self._lines_vao.render(moderngl.TRIANGLES, vertices=chart.traces.shape[0])
